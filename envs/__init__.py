@@ -1,0 +1,36 @@
+"""The search-and-coverage simulator: numpy only, no torch.
+
+Importing the package registers the env ids with gymnasium (idempotently, so re-imports and
+subprocesses are safe). String entry points keep the import light.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from .config import CLASS_NAMES, FLOOR, OBSTACLE, TARGET, WALL
+
+ENV_IDS = {
+    "SearchCoverage-v0": {},
+    "SearchCoverage-MultiRoom-v0": {"scene": "multi_room", "n_targets": 3, "max_points": 1024},
+    "SearchCoverage-Clutter-v0": {"scene": "clutter", "n_obstacles": 3},
+}
+
+
+def register_envs() -> None:
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id in registry:
+            continue
+        register(id=env_id, entry_point="envs.search_coverage:SearchCoverageEnv", kwargs=dict(kwargs))
+
+
+register_envs()
+
+
+def __getattr__(name):  # lazy, so `import envs` stays cheap
+    if name == "SearchCoverageEnv":
+        from .search_coverage import SearchCoverageEnv
+
+        return SearchCoverageEnv
+    raise AttributeError(name)
+
+
+__all__ = ["SearchCoverageEnv", "ENV_IDS", "register_envs", "CLASS_NAMES", "WALL", "FLOOR", "TARGET", "OBSTACLE"]

@@ -1,0 +1,227 @@
+"""Scene layouts: the static room geometry, random placement, and the occupancy grid.
+
+Coordinates: cell ``(i, j)`` spans ``[i, i+1] x [j, j+1]`` in world units (cells); the agent and
+the objects sit at cell centres ``(i + 0.5, j + 0.5)``. ``z`` is up, the floor is ``z = 0``.
+Headings are 0..3 in quarter turns counter-clockwise from +x.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from .config import SceneConfig
+
+# Unit steps for headings 0..3 (counter-clockwise quarter turns from +x).
+HEADING_STEPS = np.array([(1, 0), (0, 1), (-1, 0), (0, -1)], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class StaticScene:
+    """What does not change between layouts: the walls and the cells objects may use."""
+
+    name: str
+    walls: np.ndarray  # (nx, ny) bool, True for a wall cell
+    wall_boxes: np.ndarray  # (M, 4) float64 x0, y0, x1, y1 of merged wall runs
+    wall_height: float  # [cell]
+    object_cells: np.ndarray  # (P, 2) int64 cells where targets/obstacles may be placed
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.walls.shape  # type: ignore[return-value]
+
+    @property
+    def key(self) -> tuple:
+        """Identifies the static geometry, for caches shared between envs."""
+        return (self.name, self.walls.shape, self.walls.tobytes(), self.wall_height)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One episode's objects and start pose."""
+
+    targets: np.ndarray  # (k, 2) int64 cells
+    obstacles: np.ndarray  # (m, 2) int64 cells
+    pose: tuple[int, int, int]  # cell x, cell y, heading 0..3
+
+
+def _merge_runs(walls: np.ndarray) -> np.ndarray:
+    """Cover the wall cells with few axis-aligned boxes: horizontal runs, merged vertically."""
+    nx, ny = walls.shape
+    runs: list[list[int]] = []  # x0, x1 (exclusive), y0, y1 (exclusive)
+    open_runs: dict[tuple[int, int], list[int]] = {}
+    for j in range(ny):
+        row = walls[:, j]
+        seen: set[tuple[int, int]] = set()
+        i = 0
+        while i < nx:
+            if not row[i]:
+                i += 1
+                continue
+            k = i
+            while k < nx and row[k]:
+                k += 1
+            span = (i, k)
+            if span in open_runs:
+                open_runs[span][3] = j + 1
+            else:
+                run = [i, k, j, j + 1]
+                runs.append(run)
+                open_runs[span] = run
+            seen.add(span)
+            i = k
+        for span in list(open_runs):
+            if span not in seen:
+                del open_runs[span]
+    boxes = np.array([(r[0], r[2], r[1], r[3]) for r in runs], dtype=np.float64)
+    return boxes.reshape(-1, 4)
+
+
+def _inner_cells(free: np.ndarray) -> np.ndarray:
+    """Free cells whose 8 neighbours are all free: objects there leave a way around them."""
+    nx, ny = free.shape
+    ok = np.zeros_like(free)
+    inner = np.ones((nx - 2, ny - 2), dtype=bool)
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            inner &= free[1 + dx : nx - 1 + dx, 1 + dy : ny - 1 + dy]
+    ok[1:-1, 1:-1] = inner
+    return np.argwhere(ok)
+
+
+def _one_room(size: int = 13) -> np.ndarray:
+    walls = np.zeros((size, size), dtype=bool)
+    walls[0, :] = walls[-1, :] = walls[:, 0] = walls[:, -1] = True
+    return walls
+
+
+def _multi_room() -> np.ndarray:
+    """Four 7 x 7 rooms on a 17 x 17 grid, joined by four one-cell doorways."""
+    walls = _one_room(17)
+    walls[8, :] = True
+    walls[:, 8] = True
+    for cell in ((8, 4), (8, 12), (4, 8), (12, 8)):
+        walls[cell] = False
+    return walls
+
+
+@lru_cache(maxsize=None)
+def _static(name: str, wall_height: float) -> StaticScene:
+    walls = _multi_room() if name == "multi_room" else _one_room()
+    free = ~walls
+    cells = _inner_cells(free)
+    if name == "multi_room":
+        # Keep doorways and the cells in front of them clear.
+        door = np.zeros_like(walls)
+        for x, y in ((8, 4), (8, 12), (4, 8), (12, 8)):
+            door[max(x - 1, 0) : x + 2, max(y - 1, 0) : y + 2] = True
+        cells = cells[~door[cells[:, 0], cells[:, 1]]]
+    walls.setflags(write=False)
+    boxes = _merge_runs(walls)
+    boxes.setflags(write=False)
+    cells.setflags(write=False)
+    return StaticScene(name, walls, boxes, float(wall_height), cells)
+
+
+def static_scene(cfg: SceneConfig) -> StaticScene:
+    return _static(cfg.name, cfg.wall_height)
+
+
+def occupancy(static: StaticScene, targets: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
+    """(nx, ny) bool grid, True where the agent may not stand."""
+    grid = static.walls.copy()
+    for cells in (targets, obstacles):
+        if len(cells):
+            grid[cells[:, 0], cells[:, 1]] = True
+    return grid
+
+
+def is_connected(blocked: np.ndarray) -> bool:
+    """True when the free cells form one 4-connected region."""
+    free = ~blocked
+    start = np.argwhere(free)
+    if len(start) == 0:
+        return False
+    reach = np.zeros_like(free)
+    frontier = [tuple(start[0])]
+    reach[frontier[0]] = True
+    nx, ny = free.shape
+    while frontier:
+        x, y = frontier.pop()
+        for dx, dy in HEADING_STEPS:
+            u, v = x + dx, y + dy
+            if 0 <= u < nx and 0 <= v < ny and free[u, v] and not reach[u, v]:
+                reach[u, v] = True
+                frontier.append((u, v))
+    return bool(reach.sum() == free.sum())
+
+
+def check_capacity(static: StaticScene, cfg: SceneConfig) -> None:
+    """Raise when the scene cannot hold the requested objects."""
+    n_objects = cfg.n_targets + cfg.n_obstacles
+    n_cells = len(static.object_cells)
+    if n_objects > n_cells - 1:
+        raise ValueError(
+            f"n_targets + n_obstacles = {n_objects} does not fit scene {cfg.name!r}: it has "
+            f"{n_cells} cells for objects, and one must stay free for the agent"
+        )
+
+
+def sample_layout(static: StaticScene, cfg: SceneConfig, rng: np.random.Generator, max_tries: int = 200) -> Layout:
+    """Targets and obstacles on distinct object cells, free cells connected, a legal start pose."""
+    n_objects = cfg.n_targets + cfg.n_obstacles
+    cells = static.object_cells
+    for _ in range(max_tries):
+        pick = rng.choice(len(cells), size=n_objects, replace=False) if n_objects else np.zeros(0, np.int64)
+        chosen = cells[pick].reshape(-1, 2)
+        targets, obstacles = chosen[: cfg.n_targets], chosen[cfg.n_targets :]
+        blocked = occupancy(static, targets, obstacles)
+        if n_objects and not is_connected(blocked):
+            continue
+        free = np.argwhere(~blocked)
+        x, y = free[rng.integers(len(free))]
+        return Layout(targets.copy(), obstacles.copy(), (int(x), int(y), int(rng.integers(4))))
+    raise RuntimeError(f"could not place {n_objects} objects in scene {cfg.name!r} in {max_tries} tries")
+
+
+def layout_from_options(static: StaticScene, cfg: SceneConfig, options: dict, fallback: Layout) -> Layout:
+    """A layout fixed by ``reset(options=...)``; missing keys come from ``fallback``."""
+    allowed = {"targets", "obstacles", "pose"}
+    unknown = set(options) - allowed
+    if unknown:
+        raise ValueError(f"reset options must be among {sorted(allowed)}, got unknown {sorted(unknown)}")
+    nx, ny = static.shape
+
+    def cells_of(name: str, default: np.ndarray) -> np.ndarray:
+        if name not in options:
+            return default
+        arr = np.asarray(options[name], dtype=np.float64).reshape(-1, 2) if len(options[name]) else np.zeros((0, 2))
+        if not np.all(arr == np.round(arr)):
+            raise ValueError(f"options[{name!r}] must be integer cells (x, y), got {options[name]!r}")
+        arr = arr.astype(np.int64)
+        bad = (arr[:, 0] < 0) | (arr[:, 0] >= nx) | (arr[:, 1] < 0) | (arr[:, 1] >= ny)
+        if bad.any() or (len(arr) and static.walls[arr[:, 0], arr[:, 1]].any()):
+            raise ValueError(f"options[{name!r}] must be free cells inside the {nx}x{ny} grid, got {options[name]!r}")
+        return arr
+
+    targets = cells_of("targets", fallback.targets)
+    obstacles = cells_of("obstacles", fallback.obstacles)
+    both = np.concatenate([targets, obstacles])
+    if len(np.unique(both, axis=0)) != len(both):
+        raise ValueError(f"targets and obstacles must be on distinct cells, got {both.tolist()}")
+    blocked = occupancy(static, targets, obstacles)
+    pose = fallback.pose
+    if "pose" in options:
+        try:
+            x, y, h = (int(v) for v in options["pose"])
+        except (TypeError, ValueError):
+            raise ValueError(f"options['pose'] must be (x, y, heading), got {options['pose']!r}") from None
+        if not (0 <= x < nx and 0 <= y < ny) or blocked[x, y] or h not in range(4):
+            raise ValueError(f"options['pose'] must be a free cell and a heading in 0..3, got {options['pose']!r}")
+        pose = (x, y, h)
+    elif blocked[pose[0], pose[1]]:
+        free = np.argwhere(~blocked)
+        pose = (int(free[0, 0]), int(free[0, 1]), pose[2])
+    return Layout(targets, obstacles, pose)

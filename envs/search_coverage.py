@@ -1,0 +1,348 @@
+"""SearchCoverageEnv: find the targets with a moving depth camera, and cover them with points."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .config import (
+    FLOOR,
+    N_CLASSES,
+    OBSTACLE,
+    TARGET,
+    WALL,
+    EnvConfig,
+    MapConfig,
+    RewardConfig,
+    SceneConfig,
+    SensorConfig,
+)
+from .scene import HEADING_STEPS, Layout, check_capacity, layout_from_options, occupancy, sample_layout, static_scene
+from .sensor import DepthCamera
+from .view import ViewModel
+from .voxel_map import VoxelMap, background_keys_of_cells, fps_order
+
+ACTIONS = ("forward", "backward", "left", "right", "rotate_cw", "rotate_ccw")
+FORWARD, BACKWARD, LEFT, RIGHT, ROTATE_CW, ROTATE_CCW = range(6)
+# Heading offset (quarter turns, counter-clockwise) of each move action's direction.
+_MOVE_OFFSET = {FORWARD: 0, BACKWARD: 2, LEFT: 1, RIGHT: 3}
+
+# Observation channels.
+XYZ = slice(0, 3)
+COS, SIN = 3, 4
+ONEHOT = slice(5, 10)  # agent, wall, floor, target, obstacle
+AGENT_CH = 5
+CLASS_CH = {WALL: 6, FLOOR: 7, TARGET: 8, OBSTACLE: 9}
+VALID = 10
+N_CHANNELS = 11
+
+_DEFAULT_OBSTACLES = {"one_room": 0, "multi_room": 0, "clutter": 3}
+
+
+class SearchCoverageEnv(gym.Env):
+    """
+    ## Description
+    A depth camera (the paper's Kinect: 57° x 43°, range 0.5-5 cells, 640 x 380 rays) moves on
+    the grid of a walled room. Its goal is to find the target cylinders and cover them with
+    points, as fast as possible. It sees only the labelled point cloud gathered so far and its
+    own pose. Each scan is voxel-filtered into the map: 0.88 cells for walls, floor and
+    clutter, 0.22 cells for targets (Rosynski, Pop and Buşoniu, ICSTCC 2023).
+
+    ## Action Space
+    ``Discrete(6)``, in the agent's frame:
+
+    | action | name       | effect                                   |
+    |--------|------------|------------------------------------------|
+    | 0      | forward    | one cell along the heading               |
+    | 1      | backward   | one cell against the heading             |
+    | 2      | left       | one cell to the left                     |
+    | 3      | right      | one cell to the right                    |
+    | 4      | rotate_cw  | turn 90° clockwise                       |
+    | 5      | rotate_ccw | turn 90° counter-clockwise               |
+
+    A move into a wall, a target or a clutter box is illegal. ``action_masks()`` says which
+    actions are legal now; ``peek(a)`` says what reward ``a`` would give now.
+
+    ## Observation Space
+    ``Box(-1, 1, (1 + max_points, 11), float32)``. Channels:
+    ``x, y, z, cos, sin, is_agent, is_wall, is_floor, is_target, is_obstacle, valid``.
+
+    - Row 0 is the agent: its position (at sensor height), its heading as cos/sin.
+    - Rows 1.. are the map's points with ``cos = sin = 0``, a one-hot class and ``valid = 1``,
+      in farthest-point order starting from the agent row: the first S rows of the
+      observation are an FPS sample of size S.
+    - The remaining rows are padding, all zero.
+
+    Coordinates are centred on the grid and divided by half its longer side:
+    ``x' = (x - nx/2) / s``, ``y' = (y - ny/2) / s``, ``z' = z / s`` with ``s = max(nx, ny) / 2``.
+
+    ## Rewards
+    ``r_t = target_weight * (|T_{t+1}| - |T_t|) + floor_weight * (|F_{t+1}| - |F_t|)``: new
+    target voxels plus new floor voxels (both weights 1, as in the paper). An illegal move
+    gives ``collision_reward`` (default 0: the paper's C51 support starts at 0, so the lost
+    future reward is the penalty).
+
+    ## Starting State
+    Targets (and clutter) on distinct random cells that are not next to a wall, the free cells
+    connected, and a random legal pose. The first scan is taken at reset and not rewarded.
+    ``reset(options={"targets": [(x, y), ...], "obstacles": [...], "pose": (x, y, h)})``
+    fixes any part of the layout.
+
+    ## Episode End
+    - Termination: an illegal move (the pose does not change).
+    - Truncation: after ``max_episode_steps`` steps (65 for training, the paper's episodes).
+
+    ## Registered Configurations
+    - ``SearchCoverage-v0``: the paper's 13 x 13 room with 2 targets.
+    - ``SearchCoverage-MultiRoom-v0``: four 7 x 7 rooms joined by doorways (17 x 17), 3
+      targets, 1024 points.
+    - ``SearchCoverage-Clutter-v0``: the paper's room with 3 clutter boxes that block and
+      occlude and earn nothing.
+
+    ## Info
+    ``targets_found``, ``floor_found``, ``walls_found``, ``obstacles_found`` (voxel counts),
+    ``n_points`` (exported rows), ``dropped_points``, ``collided``, ``pose`` and
+    ``first_target_step`` (the step of the first target voxel, -1 before it).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        scene: str = "one_room",
+        n_targets: int = 2,
+        n_obstacles: int | None = None,
+        sensor_resolution: tuple[int, int] = (640, 380),
+        sensor_fov: tuple[float, float] = (57.0, 43.0),
+        sensor_min_range: float = 0.5,
+        sensor_max_range: float = 5.0,
+        sensor_height: float = SensorConfig.height,
+        sensor_pitch: float = 0.0,
+        depth_noise: float = 0.0,
+        dropout: float = 0.0,
+        target_height: float = SceneConfig.target_height,
+        wall_height: float = SceneConfig.wall_height,
+        background_voxel: float = 0.88,
+        target_voxel: float = 0.22,
+        max_points: int = 512,
+        max_episode_steps: int = 65,
+        collision_reward: float = 0.0,
+        render_mode: str | None = None,
+    ) -> None:
+        if n_obstacles is None:
+            n_obstacles = _DEFAULT_OBSTACLES.get(scene, 0)
+        self.config = EnvConfig(
+            scene=SceneConfig(
+                name=scene,
+                n_targets=n_targets,
+                n_obstacles=n_obstacles,
+                target_height=target_height,
+                wall_height=wall_height,
+            ),
+            sensor=SensorConfig(
+                fov=sensor_fov,
+                resolution=sensor_resolution,
+                min_range=sensor_min_range,
+                max_range=sensor_max_range,
+                height=sensor_height,
+                pitch=sensor_pitch,
+                depth_noise=depth_noise,
+                dropout=dropout,
+            ),
+            map=MapConfig(background_voxel=background_voxel, target_voxel=target_voxel, max_points=max_points),
+            reward=RewardConfig(collision_reward=collision_reward),
+            max_episode_steps=max_episode_steps,
+        )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        cfg = self.config
+        self.static = static_scene(cfg.scene)
+        check_capacity(self.static, cfg.scene)
+        nx, ny = self.static.shape
+        z_top = max(cfg.scene.wall_height, cfg.scene.target_height, cfg.scene.obstacle_height, cfg.sensor.height)
+        self.map = VoxelMap((nx, ny, z_top), cfg.map)
+        floor_cells = np.argwhere(~self.static.walls)
+        n_floor = len(background_keys_of_cells(self.map, floor_cells, FLOOR))
+        if max_points < n_floor:
+            raise ValueError(
+                f"max_points={max_points} is too small for scene {scene!r}: its floor alone has {n_floor} "
+                f"voxels of {background_voxel} cells"
+            )
+        self.camera = DepthCamera(cfg.sensor)
+        self.view = ViewModel(self.camera, self.static, cfg.scene, self.map)
+        self._scale = max(nx, ny) / 2.0
+        self._centre = np.array([nx / 2.0, ny / 2.0, 0.0])
+        self.action_space = spaces.Discrete(len(ACTIONS))
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(1 + max_points, N_CHANNELS), dtype=np.float32)
+        self._layout: Layout | None = None
+        self._blocked = self.static.walls
+        self._pose = (1, 1, 0)
+        self._t = 0
+        self._done = True
+        self._scan_seed = 0
+        self._first_target_step = -1
+        self._last_export: tuple[np.ndarray, np.ndarray, int] | None = None
+        self.trajectory: list[tuple[int, int, int]] = []
+
+    # ----------------------------------------------------------------------------- API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        layout = sample_layout(self.static, self.config.scene, self.np_random)
+        if options:
+            layout = layout_from_options(self.static, self.config.scene, options, layout)
+        self._layout = layout
+        self._blocked = occupancy(self.static, layout.targets, layout.obstacles)
+        self.view.set_layout(layout)
+        self.map.clear()
+        self._pose = layout.pose
+        self._t = 0
+        self._done = False
+        self._first_target_step = -1
+        self.trajectory = [self._pose]
+        self._scan_seed = int(self.np_random.integers(2**63))
+        self._scan_into_map(self._pose)
+        if self.map.counts[TARGET] > 0:
+            self._first_target_step = 0
+        return self._observation(), self._info(collided=False)
+
+    def step(self, action):
+        a = self._check_action(action)
+        if self._done:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        self._t += 1
+        pose = self._next_pose(a)
+        collided = pose is None
+        if collided:
+            reward = float(self.config.reward.collision_reward)
+            terminated = True
+        else:
+            self._pose = pose
+            self.trajectory.append(pose)
+            reward = self._reward(self._scan_into_map(pose))
+            terminated = False
+            if self._first_target_step < 0 and self.map.counts[TARGET] > 0:
+                self._first_target_step = self._t
+        truncated = not terminated and self._t >= self.config.max_episode_steps
+        self._done = terminated or truncated
+        return self._observation(), reward, terminated, truncated, self._info(collided=collided)
+
+    def action_masks(self) -> np.ndarray:
+        """(6,) bool, True where the action is legal now."""
+        self._require_reset("action_masks")
+        return np.array([self._next_pose(a) is not None for a in range(len(ACTIONS))], dtype=bool)
+
+    def peek(self, action) -> float:
+        """The reward that ``step(action)`` would return now, changing nothing."""
+        a = self._check_action(action)
+        self._require_reset("peek")
+        pose = self._next_pose(a)
+        if pose is None:
+            return float(self.config.reward.collision_reward)
+        keys, _ = self.view.scan(pose, self._scan_rng())
+        return self._reward(self.map.class_counts(self.map.new_keys(keys)))
+
+    @property
+    def pose(self) -> tuple[int, int, int]:
+        return self._pose
+
+    @property
+    def layout(self) -> Layout | None:
+        return self._layout
+
+    # ----------------------------------------------------------------------------- internals
+    def _check_action(self, action) -> int:
+        try:
+            arr = np.asarray(action)
+            ok = arr.size == 1 and np.issubdtype(arr.dtype, np.integer)
+            a = int(arr.reshape(()))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok or not 0 <= a < len(ACTIONS):
+            raise ValueError(f"action must be an integer in [0, {len(ACTIONS)}) ({', '.join(ACTIONS)}), got {action!r}")
+        return a
+
+    def _require_reset(self, what: str) -> None:
+        if self._layout is None:
+            raise RuntimeError(f"{what}() needs a layout: call reset() first")
+
+    def _next_pose(self, a: int) -> tuple[int, int, int] | None:
+        x, y, h = self._pose
+        if a == ROTATE_CW:
+            return (x, y, (h - 1) % 4)
+        if a == ROTATE_CCW:
+            return (x, y, (h + 1) % 4)
+        dx, dy = HEADING_STEPS[(h + _MOVE_OFFSET[a]) % 4]
+        u, v = x + int(dx), y + int(dy)
+        nx, ny = self._blocked.shape
+        if not (0 <= u < nx and 0 <= v < ny) or self._blocked[u, v]:
+            return None
+        return (u, v, h)
+
+    def _scan_rng(self) -> np.random.Generator | None:
+        # Noise is drawn from a per-scan seed so that peek(a) and step(a) see the same scan.
+        return np.random.default_rng(self._scan_seed) if self.config.sensor.noisy else None
+
+    def _scan_into_map(self, pose) -> np.ndarray:
+        keys, reps = self.view.scan(pose, self._scan_rng())
+        self._scan_seed = int(self.np_random.integers(2**63))
+        self._last_export = None
+        return self.map.insert(keys, reps)
+
+    def _reward(self, gained: np.ndarray) -> float:
+        r = self.config.reward
+        return float(r.target_weight * gained[TARGET] + r.floor_weight * gained[FLOOR])
+
+    def _agent_xyz(self) -> np.ndarray:
+        x, y, _ = self._pose
+        return (np.array([x + 0.5, y + 0.5, self.config.sensor.height]) - self._centre) / self._scale
+
+    def _export(self):
+        if self._last_export is None:
+            self._last_export = self.map.export()
+        return self._last_export
+
+    def _observation(self) -> np.ndarray:
+        pts, cls, _ = self._export()
+        n = len(pts)
+        obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        xyz = np.empty((n + 1, 3), dtype=np.float32)
+        xyz[0] = self._agent_xyz()
+        xyz[1:] = (pts - self._centre) / self._scale
+        order = fps_order(xyz)  # order[0] == 0, the agent
+        rows = order[1:] - 1
+        obs[: n + 1, XYZ] = xyz[order]
+        h = self._pose[2]
+        obs[0, COS], obs[0, SIN] = math.cos(h * math.pi / 2), math.sin(h * math.pi / 2)
+        obs[0, AGENT_CH] = 1.0
+        obs[1 + np.arange(n), np.array([CLASS_CH[c] for c in range(N_CLASSES)])[cls[rows]]] = 1.0
+        obs[: n + 1, VALID] = 1.0
+        return obs
+
+    def _info(self, collided: bool) -> dict[str, Any]:
+        pts, _, dropped = self._export()
+        c = self.map.counts
+        return {
+            "targets_found": int(c[TARGET]),
+            "floor_found": int(c[FLOOR]),
+            "walls_found": int(c[WALL]),
+            "obstacles_found": int(c[OBSTACLE]),
+            "n_points": len(pts),
+            "dropped_points": int(dropped),
+            "collided": bool(collided),
+            "pose": tuple(int(v) for v in self._pose),
+            "first_target_step": int(self._first_target_step),
+        }
+
+    # ----------------------------------------------------------------------------- render
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from .render import render_topdown
+
+        return render_topdown(self)
