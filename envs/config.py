@@ -56,7 +56,7 @@ class SceneConfig:
     name: str = "one_room"
     n_targets: int = 2
     target_radius: float = 0.2  # [cell] the paper's cylinders are 0.4 cells across
-    target_height: float = 3.6  # [cell] tall enough that T+F at full coverage nears 415
+    target_height: float = 3.3  # [cell] T+F at full coverage nears 415, T+F+W stays <= 512
     wall_height: float = 0.85  # [cell] one background voxel layer (0.88) tall
     n_obstacles: int = 0  # clutter boxes: they block and occlude, and earn nothing
     obstacle_size: float = 0.6  # [cell] side of a clutter box's square footprint
