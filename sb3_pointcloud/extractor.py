@@ -1,0 +1,176 @@
+"""PointCloudExtractor: the paper's network up to the RL tail, as an SB3 features extractor.
+
+Shape legend: B batch, N points, S centroids, K neighbours, C channels, H heads.
+
+Input: the env's observation (B, 1 + max_points, C_in), row 0 the agent, valid rows first,
+the last channel the validity flag, channels 0..2 the coordinates.
+
+i) embedding blocks (FPS centroids, kNN, grouped MLP, max over K), ii) multi-head offset
+attention, iii) max-pool over points broadcast and concatenated with the per-point features,
+then a point-wise layer, a second max-pool and the agent row's features, giving (B, 2 * D).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import torch as th
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from .arch import ArchSpec
+from .point_ops import farthest_point_sample, gather, knn
+
+XYZ = slice(0, 3)
+
+
+def _masked_max(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    """Max over dim 1 of (B, N, C) where mask (B, N) holds."""
+    fill = th.finfo(x.dtype).min
+    return x.masked_fill(~mask[..., None], fill).amax(dim=1)
+
+
+class EmbeddingBlock(nn.Module):
+    """Grouped features [f_j - f_i ; f_i] -> Linear -> ReLU -> Linear -> ReLU -> max over K.
+
+    The first linear layer is split, W [f_j - f_i; f_i] = W_a f_j + (W_b - W_a) f_i, and
+    applied per point before the gather: the same result for K times less work.
+    """
+
+    def __init__(self, c_in: int, c_out: int, n_samples: int, k: int, mode: str) -> None:
+        super().__init__()
+        self.n_samples, self.k, self.mode = n_samples, k, mode
+        self.lin1 = nn.Linear(2 * c_in, c_out)
+        self.lin2 = nn.Linear(c_out, c_out)
+        self.c_in = c_in
+
+    def forward(self, xyz, feats, mask, fps_ordered: bool):
+        """(B, N, 3), (B, N, C), (B, N) -> (B, S, 3), (B, S, C_out), (B, S)"""
+        n = xyz.shape[1]
+        s = min(self.n_samples, n)
+        if self.mode == "S":
+            # Segmentation: keep the first s points, every one a centroid.
+            xyz, feats, mask = xyz[:, :s], feats[:, :s], mask[:, :s]
+            c_idx = th.arange(s, device=xyz.device).expand(xyz.shape[0], s)  # (B, S)
+            c_mask = mask
+        elif fps_ordered:
+            c_idx = th.arange(s, device=xyz.device).expand(xyz.shape[0], s)  # the FPS prefix
+            c_mask = mask[:, :s]
+        else:
+            c_idx, c_mask = farthest_point_sample(xyz, mask, s)  # (B, S)
+        c_xyz = gather(xyz, c_idx)  # (B, S, 3)
+        nb = knn(c_xyz, xyz, mask, self.k, c_idx)  # (B, S, K)
+        w_a, w_b = self.lin1.weight[:, : self.c_in], self.lin1.weight[:, self.c_in :]
+        per_point = feats @ w_a.T  # (B, N, C_out)
+        c_feats = gather(feats, c_idx)  # (B, S, C)
+        per_centroid = c_feats @ (w_b - w_a).T + self.lin1.bias  # (B, S, C_out)
+        h = gather(per_point, nb) + per_centroid[:, :, None, :]  # (B, S, K, C_out)
+        h = th.relu(self.lin2(th.relu(h)))  # (B, S, K, C_out)
+        out = h.amax(dim=2)  # (B, S, C_out)
+        return c_xyz, out * c_mask[..., None], c_mask
+
+
+class OffsetAttention(nn.Module):
+    """PCT offset attention with H heads, concatenated, then a linear layer back to D.
+
+    Per head: softmax over keys, then an L1 renormalisation over queries (PCT's), x_r = A^T v;
+    the offset x - x_r goes through Linear -> LayerNorm -> ReLU and is added back to x.
+    """
+
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        if dim % heads:
+            raise ValueError(f"attention width {dim} must be divisible by the heads {heads}")
+        self.heads, self.dh = heads, dim // heads
+        self.qk = nn.Linear(dim, dim, bias=False)  # PCT shares the query and key weights
+        self.v = nn.Linear(dim, dim)
+        self.merge = nn.Linear(dim, dim)  # the heads' concat back to D
+        self.trans = nn.Linear(dim, dim)
+        self.norm = nn.LayerNorm(dim)
+
+    def forward(self, x: th.Tensor, mask: th.Tensor) -> th.Tensor:
+        """(B, S, D), (B, S) -> (B, S, D)"""
+        b, s, d = x.shape
+        q = self.qk(x).view(b, s, self.heads, self.dh).transpose(1, 2)  # (B, H, S, dh)
+        v = self.v(x).view(b, s, self.heads, self.dh).transpose(1, 2)  # (B, H, S, dh)
+        energy = q @ q.transpose(-1, -2) / self.dh**0.5  # (B, H, S, S) queries x keys
+        energy = energy.masked_fill(~mask[:, None, None, :], th.finfo(energy.dtype).min)
+        attn = energy.softmax(dim=-1)
+        attn = attn * mask[:, None, :, None]  # padding queries do not vote
+        attn = attn / (1e-9 + attn.sum(dim=2, keepdim=True))  # L1 over queries, per key
+        x_r = attn.transpose(-1, -2) @ v  # (B, H, S, dh): key j gathers from its queries
+        x_r = self.merge(x_r.transpose(1, 2).reshape(b, s, d))  # (B, S, D)
+        out = x + th.relu(self.norm(self.trans(x - x_r)))
+        return out * mask[..., None]
+
+
+class PointCloudExtractor(BaseFeaturesExtractor):
+    """The paper's point-cloud network, configured by an arch string.
+
+    :param observation_space: Box (1 + max_points, C_in); last channel the validity flag
+    :param arch: ``NsXXXsXXXhX`` (see :mod:`sb3_pointcloud.arch`)
+    :param k: neighbours per centroid (paper: 32)
+    :param embed_dim: width of the point-wise input embedding
+    :param block_dims: width of each embedding block (the last one is the attention width D
+        when blocks exist)
+    :param attn_dim: attention width D (paper: 256 features after attention)
+    :param n_attn_layers: offset-attention layers in sequence
+    :param fps_ordered: the observation rows are already in FPS order (the env's layout), so
+        FPS is a prefix; set False to compute FPS in every forward
+    :param bf16: run the network under bfloat16 autocast on CPU (features come out float32)
+    """
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Box,
+        arch: str = "Cs256s128h8",
+        k: int = 32,
+        embed_dim: int = 64,
+        block_dims: tuple[int, ...] = (128, 256),
+        attn_dim: int = 256,
+        n_attn_layers: int = 1,
+        fps_ordered: bool = True,
+        bf16: bool = False,
+    ) -> None:
+        if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 2:
+            raise ValueError(f"observation_space must be a Box (N, C), got {observation_space}")
+        spec = ArchSpec.parse(arch)
+        n_rows, c_in = observation_space.shape
+        if k < 1:
+            raise ValueError(f"k must be >= 1, got {k}")
+        if spec.blocks and len(block_dims) < len(spec.blocks):
+            raise ValueError(f"block_dims {block_dims} needs one width per block of {spec} ({len(spec.blocks)})")
+        super().__init__(observation_space, features_dim=2 * attn_dim)
+        spec.check_coverage(n_rows, k)
+        self.spec, self.k, self.fps_ordered, self.bf16 = spec, k, fps_ordered, bf16
+        self.embed = nn.Sequential(nn.Linear(c_in, embed_dim), nn.ReLU(), nn.Linear(embed_dim, embed_dim), nn.ReLU())
+        blocks, c = [], embed_dim
+        for s, width in zip(spec.blocks, block_dims):
+            blocks.append(EmbeddingBlock(c, width, s, k, spec.mode))
+            c = width
+        self.blocks = nn.ModuleList(blocks)
+        self.to_attn = nn.Linear(c, attn_dim) if c != attn_dim else nn.Identity()
+        self.attn = nn.ModuleList(OffsetAttention(attn_dim, spec.heads) for _ in range(n_attn_layers))
+        self.fuse = nn.Sequential(nn.Linear(2 * attn_dim, attn_dim), nn.ReLU())
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        """(B, N, C_in) -> (B, 2 * D)"""
+        if observations.dim() != 3:
+            raise ValueError(f"observations must be (B, N, C), got {tuple(observations.shape)}")
+        with th.autocast("cpu", dtype=th.bfloat16, enabled=self.bf16 and observations.device.type == "cpu"):
+            feats = self._features(observations)
+        return feats.float()
+
+    def _features(self, obs: th.Tensor) -> th.Tensor:
+        mask = obs[..., -1] > 0.5  # (B, N)
+        mask[:, 0] = True  # the agent row is always there
+        xyz = obs[..., XYZ]  # (B, N, 3)
+        x = self.embed(obs) * mask[..., None]  # (B, N, C)
+        for block in self.blocks:
+            xyz, x, mask = block(xyz, x, mask, self.fps_ordered)
+        x = self.to_attn(x) * mask[..., None]  # (B, S, D)
+        for layer in self.attn:
+            x = layer(x, mask)
+        pooled = _masked_max(x, mask)  # (B, D)
+        x = self.fuse(th.cat([x, pooled[:, None, :].expand_as(x)], dim=-1))  # (B, S, D)
+        # The agent's row (row 0, always the first centroid) keeps the pose explicit.
+        return th.cat([_masked_max(x, mask), x[:, 0]], dim=-1)  # (B, 2D)

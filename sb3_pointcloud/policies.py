@@ -1,0 +1,198 @@
+"""Dueling Q, quantile and categorical (C51) heads, and their SB3 policies.
+
+Shape legend: B batch, A actions, Q quantiles, Z atoms, F features.
+
+Every head computes Q = V + (A - mean_a A) per output channel, with spectral normalisation on
+the first fully connected layer of both streams (the paper's iv), switchable).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from sb3_contrib.qrdqn.policies import QRDQNPolicy, QuantileNetwork
+from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
+from torch import nn
+
+from .extractor import PointCloudExtractor
+
+DEFAULT_NET_ARCH = [256]
+
+
+class SpectralLinear(nn.Linear):
+    """A linear layer whose weight is divided by its largest singular value.
+
+    One power iteration per training forward, as in Miyato et al. 2018. The power-iteration
+    vectors are buffers named ``running_u`` / ``running_v`` on purpose: SB3's DQN and QRDQN copy
+    every ``running_*`` buffer into the target net at each target update, so the target gives
+    exactly the online net's output after a sync (torch's own spectral_norm keeps ``_u``/``_v``,
+    which SB3 does not copy: max |dQ| = 0.074 was measured after a hard sync).
+    """
+
+    def __init__(self, in_features: int, out_features: int, bias: bool = True, eps: float = 1e-12) -> None:
+        super().__init__(in_features, out_features, bias)
+        self.eps = eps
+        g = th.Generator().manual_seed(0)
+        self.register_buffer("running_u", nn.functional.normalize(th.randn(out_features, generator=g), dim=0, eps=eps))
+        self.register_buffer("running_v", nn.functional.normalize(th.randn(in_features, generator=g), dim=0, eps=eps))
+
+    def sigma(self) -> th.Tensor:
+        if self.training:
+            with th.no_grad():
+                v = nn.functional.normalize(self.weight.T @ self.running_u, dim=0, eps=self.eps)
+                u = nn.functional.normalize(self.weight @ v, dim=0, eps=self.eps)
+                self.running_u.copy_(u)
+                self.running_v.copy_(v)
+        return th.dot(self.running_u, self.weight @ self.running_v)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        return nn.functional.linear(x, self.weight / self.sigma(), self.bias)
+
+
+def _stream(features_dim: int, net_arch: list[int], n_out: int, activation_fn, spectral: bool) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    last = features_dim
+    for i, width in enumerate(net_arch):
+        layers += [(SpectralLinear if spectral and i == 0 else nn.Linear)(last, width), activation_fn()]
+        last = width
+    layers.append(nn.Linear(last, n_out))
+    return nn.Sequential(*layers)
+
+
+class DuelingHead(nn.Module):
+    """Value and advantage streams: (B, F) -> (B, A, n_out), Q = V + A - mean_a A."""
+
+    def __init__(self, features_dim: int, n_actions: int, n_out: int, net_arch: list[int], activation_fn,
+                 spectral_norm: bool = True) -> None:
+        super().__init__()
+        self.n_actions, self.n_out = n_actions, n_out
+        self.value = _stream(features_dim, net_arch, n_out, activation_fn, spectral_norm)
+        self.advantage = _stream(features_dim, net_arch, n_actions * n_out, activation_fn, spectral_norm)
+
+    def forward(self, features: th.Tensor) -> th.Tensor:
+        v = self.value(features)[:, None, :]  # (B, 1, n_out)
+        a = self.advantage(features).view(-1, self.n_actions, self.n_out)  # (B, A, n_out)
+        return v + a - a.mean(dim=1, keepdim=True)  # (B, A, n_out)
+
+
+def _check_discrete(action_space) -> int:
+    if not isinstance(action_space, spaces.Discrete):
+        raise ValueError(f"the dueling heads need a Discrete action space, got {action_space}")
+    return int(action_space.n)
+
+
+class DuelingQNetwork(QNetwork):
+    """SB3's QNetwork with a dueling head: forward gives (B, A) Q-values."""
+
+    def __init__(self, *args, spectral_norm: bool = True, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.spectral_norm = spectral_norm
+        self.q_net = DuelingHead(self.features_dim, _check_discrete(self.action_space), 1, self.net_arch,
+                                 self.activation_fn, spectral_norm)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        return self.q_net(self.extract_features(obs, self.features_extractor)).squeeze(-1)  # (B, A)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm}
+
+
+class DuelingQuantileNetwork(QuantileNetwork):
+    """sb3-contrib's QuantileNetwork with a dueling head: forward gives (B, Q, A)."""
+
+    def __init__(self, *args, spectral_norm: bool = True, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.spectral_norm = spectral_norm
+        self.quantile_net = DuelingHead(self.features_dim, _check_discrete(self.action_space), self.n_quantiles,
+                                        self.net_arch, self.activation_fn, spectral_norm)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        q = self.quantile_net(self.extract_features(obs, self.features_extractor))  # (B, A, Q)
+        return q.transpose(1, 2)  # (B, Q, A)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm}
+
+
+class C51Network(QNetwork):
+    """A categorical dueling network: ``logits`` (B, A, Z); forward gives the expected Q (B, A)."""
+
+    def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
+                 spectral_norm: bool = True, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        if n_atoms < 2:
+            raise ValueError(f"n_atoms must be >= 2, got {n_atoms}")
+        if not v_max > v_min:
+            raise ValueError(f"v_max must exceed v_min, got v_min={v_min}, v_max={v_max}")
+        self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, float(v_min), float(v_max), spectral_norm
+        self.q_net = DuelingHead(self.features_dim, _check_discrete(self.action_space), n_atoms, self.net_arch,
+                                 self.activation_fn, spectral_norm)
+        self.register_buffer("support", th.linspace(self.v_min, self.v_max, n_atoms))  # (Z,)
+
+    def logits(self, obs: th.Tensor) -> th.Tensor:
+        return self.q_net(self.extract_features(obs, self.features_extractor))  # (B, A, Z)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        probs = self.logits(obs).softmax(dim=-1)  # (B, A, Z)
+        return (probs * self.support).sum(-1)  # (B, A)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
+                "v_max": self.v_max, "spectral_norm": self.spectral_norm}
+
+
+def _defaults(kwargs: dict) -> dict:
+    kwargs.setdefault("features_extractor_class", PointCloudExtractor)
+    kwargs.setdefault("net_arch", list(DEFAULT_NET_ARCH))
+    kwargs.setdefault("normalize_images", False)
+    return kwargs
+
+
+class DuelingDQNPolicy(DQNPolicy):
+    """DQN policy with the point-cloud extractor and a dueling Q head (spectral norm on)."""
+
+    def __init__(self, *args, spectral_norm: bool = True, **kwargs) -> None:
+        self.spectral_norm = spectral_norm
+        super().__init__(*args, **_defaults(kwargs))
+
+    def make_q_net(self) -> DuelingQNetwork:
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return DuelingQNetwork(**net_args, spectral_norm=self.spectral_norm).to(self.device)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm}
+
+
+class DuelingQRDQNPolicy(QRDQNPolicy):
+    """QR-DQN policy with the point-cloud extractor and a dueling quantile head."""
+
+    def __init__(self, *args, spectral_norm: bool = True, **kwargs) -> None:
+        self.spectral_norm = spectral_norm
+        super().__init__(*args, **_defaults(kwargs))
+
+    def make_quantile_net(self) -> DuelingQuantileNetwork:
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return DuelingQuantileNetwork(**net_args, spectral_norm=self.spectral_norm).to(self.device)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm}
+
+
+class C51Policy(DQNPolicy):
+    """Categorical (C51) dueling policy; support [v_min, v_max] (paper: 0, 415) with n_atoms atoms."""
+
+    def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
+                 spectral_norm: bool = True, **kwargs) -> None:
+        self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, v_min, v_max, spectral_norm
+        super().__init__(*args, **_defaults(kwargs))
+
+    def make_q_net(self) -> C51Network:
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return C51Network(**net_args, n_atoms=self.n_atoms, v_min=self.v_min, v_max=self.v_max,
+                          spectral_norm=self.spectral_norm).to(self.device)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
+                "v_max": self.v_max, "spectral_norm": self.spectral_norm}
