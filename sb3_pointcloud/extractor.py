@@ -47,16 +47,15 @@ class EmbeddingBlock(nn.Module):
         """(B, N, 3), (B, N, C), (B, N) -> (B, S, 3), (B, S, C_out), (B, S)"""
         n = xyz.shape[1]
         s = min(self.n_samples, n)
-        if self.mode == "S":
-            # Segmentation: keep the first s points, every one a centroid.
-            xyz, feats, mask = xyz[:, :s], feats[:, :s], mask[:, :s]
-            c_idx = th.arange(s, device=xyz.device).expand(xyz.shape[0], s)  # (B, S)
-            c_mask = mask
-        elif fps_ordered:
+        if fps_ordered:
             c_idx = th.arange(s, device=xyz.device).expand(xyz.shape[0], s)  # the FPS prefix
             c_mask = mask[:, :s]
         else:
             c_idx, c_mask = farthest_point_sample(xyz, mask, s)  # (B, S)
+        if self.mode == "S":
+            # Segmentation: keep only the s sampled points, every one a centroid.
+            xyz, feats, mask = gather(xyz, c_idx), gather(feats, c_idx), c_mask  # (B, S, .)
+            c_idx = th.arange(s, device=xyz.device).expand(xyz.shape[0], s)  # (B, S)
         c_xyz = gather(xyz, c_idx)  # (B, S, 3)
         nb = knn(c_xyz, xyz, mask, self.k, c_idx)  # (B, S, K)
         w_a, w_b = self.lin1.weight[:, : self.c_in], self.lin1.weight[:, self.c_in :]

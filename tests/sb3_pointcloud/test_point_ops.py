@@ -1,0 +1,82 @@
+"""FPS, kNN and gather against brute-force numpy references."""
+
+import numpy as np
+import pytest
+import torch as th
+
+from envs.voxel_map import fps_order
+from sb3_pointcloud.point_ops import farthest_point_sample, gather, knn
+
+
+def _cloud(rng, b=3, n=40, n_valid=(40, 25, 7)):
+    xyz = th.as_tensor(rng.normal(size=(b, n, 3)), dtype=th.float32)
+    mask = th.zeros(b, n, dtype=th.bool)
+    for i, v in enumerate(n_valid):
+        mask[i, :v] = True
+    return xyz * mask[..., None], mask
+
+
+def _fps_reference(x, n):
+    """Textbook FPS from row 0 with float64 distances."""
+    chosen = [0]
+    d = ((x - x[0]) ** 2).sum(1)
+    while len(chosen) < min(n, len(x)):
+        d[chosen] = -1
+        nxt = int(d.argmax())
+        chosen.append(nxt)
+        d = np.minimum(d, ((x - x[nxt]) ** 2).sum(1))
+    return chosen
+
+
+def test_fps_matches_brute_force_and_never_picks_padding(rng):
+    xyz, mask = _cloud(rng)
+    idx, smask = farthest_point_sample(xyz, mask, 16)
+    for b in range(3):
+        v = int(mask[b].sum())
+        ref = _fps_reference(xyz[b, :v].double().numpy(), 16)
+        assert idx[b, : len(ref)].tolist() == ref
+        assert smask[b].sum() == min(v, 16)
+        assert mask[b][idx[b][smask[b]]].all()
+
+
+def test_env_fps_order_matches_torch_fps(rng):
+    xyz, mask = _cloud(rng, b=1, n_valid=(40,))
+    env_order = fps_order(xyz[0].numpy())
+    idx, _ = farthest_point_sample(xyz, mask, 40)
+    assert idx[0].tolist() == env_order.tolist()
+
+
+def test_knn_matches_brute_force_and_pads_with_self(rng):
+    xyz, mask = _cloud(rng)
+    q_idx = th.tensor([[0, 3, 5], [1, 2, 4], [0, 1, 6]])
+    query = gather(xyz, q_idx)
+    idx = knn(query, xyz, mask, 10, q_idx)
+    assert idx.shape == (3, 3, 10)
+    for b in range(3):
+        v = int(mask[b].sum())
+        pts = xyz[b, :v].double().numpy()
+        for s in range(3):
+            d = ((pts - pts[q_idx[b, s]]) ** 2).sum(1)
+            ref = set(np.argsort(d, kind="stable")[: min(10, v)].tolist())
+            got = idx[b, s].tolist()
+            assert set(got) == ref | ({int(q_idx[b, s])} if v < 10 else set())
+            assert all(mask[b, g] for g in got), "a padding row was a neighbour"
+            if v < 10:
+                assert got.count(int(q_idx[b, s])) == 10 - v + 1
+
+
+def test_gather_shapes_and_values(rng):
+    feats = th.arange(2 * 5 * 3, dtype=th.float32).view(2, 5, 3)
+    idx = th.tensor([[[0, 4], [2, 2]], [[1, 3], [0, 0]]])
+    out = gather(feats, idx)
+    assert out.shape == (2, 2, 2, 3)
+    assert th.equal(out[1, 0, 1], feats[1, 3])
+
+
+def test_bad_shapes_are_reported():
+    with pytest.raises(ValueError, match=r"xyz must be \(B, N, 3\), got \(2, 5\)"):
+        farthest_point_sample(th.zeros(2, 5), th.ones(2, 5, dtype=th.bool), 2)
+    with pytest.raises(ValueError, match="n_samples"):
+        farthest_point_sample(th.zeros(1, 5, 3), th.ones(1, 5, dtype=th.bool), 9)
+    with pytest.raises(ValueError, match="mask"):
+        knn(th.zeros(1, 2, 3), th.zeros(1, 5, 3), th.ones(1, 4, dtype=th.bool), 2, th.zeros(1, 2, dtype=th.long))
