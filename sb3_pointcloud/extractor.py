@@ -12,6 +12,8 @@ then a point-wise layer, a second max-pool and the agent row's features, giving 
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import gymnasium as gym
 import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -21,6 +23,25 @@ from .arch import ArchSpec
 from .point_ops import farthest_point_sample, gather, knn
 
 XYZ = slice(0, 3)
+
+# Neighbourhoods shared between forwards on the same observation tensor (see shared_neighbours).
+_NEIGHBOUR_CACHE: dict | None = None
+
+
+@contextmanager
+def shared_neighbours():
+    """Within this block, forwards on the same observation tensor reuse its FPS and kNN.
+
+    A double-DQN target runs the online and the target net on the same next observations; the
+    neighbourhoods depend only on the coordinates, so computing them once halves that work.
+    Tensors are recognised by their memory, so keep them alive for the whole block.
+    """
+    global _NEIGHBOUR_CACHE
+    previous, _NEIGHBOUR_CACHE = _NEIGHBOUR_CACHE, {}
+    try:
+        yield
+    finally:
+        _NEIGHBOUR_CACHE = previous
 
 
 def _masked_max(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
@@ -43,8 +64,14 @@ class EmbeddingBlock(nn.Module):
         self.lin2 = nn.Linear(c_out, c_out)
         self.c_in = c_in
 
-    def forward(self, xyz, feats, mask, fps_ordered: bool):
+    def forward(self, xyz, feats, mask, fps_ordered: bool, cache_key=None):
         """(B, N, 3), (B, N, C), (B, N) -> (B, S, 3), (B, S, C_out), (B, S)"""
+        cached = _NEIGHBOUR_CACHE.get(cache_key) if _NEIGHBOUR_CACHE is not None and cache_key else None
+        if cached is not None:
+            c_idx, c_mask, nb, keep_idx = cached
+            if self.mode == "S":
+                xyz, feats, mask = gather(xyz, keep_idx), gather(feats, keep_idx), c_mask
+            return self._group(xyz, feats, c_idx, c_mask, nb)
         n = xyz.shape[1]
         s = min(self.n_samples, n)
         if fps_ordered:
@@ -52,19 +79,25 @@ class EmbeddingBlock(nn.Module):
             c_mask = mask[:, :s]
         else:
             c_idx, c_mask = farthest_point_sample(xyz, mask, s)  # (B, S)
+        keep_idx = c_idx
         if self.mode == "S":
             # Segmentation: keep only the s sampled points, every one a centroid.
             xyz, feats, mask = gather(xyz, c_idx), gather(feats, c_idx), c_mask  # (B, S, .)
             c_idx = th.arange(s, device=xyz.device).expand(xyz.shape[0], s)  # (B, S)
+        nb = knn(gather(xyz, c_idx), xyz, mask, self.k, c_idx)  # (B, S, K)
+        if _NEIGHBOUR_CACHE is not None and cache_key:
+            _NEIGHBOUR_CACHE[cache_key] = (c_idx, c_mask, nb, keep_idx)
+        return self._group(xyz, feats, c_idx, c_mask, nb)
+
+    def _group(self, xyz, feats, c_idx, c_mask, nb):
         c_xyz = gather(xyz, c_idx)  # (B, S, 3)
-        nb = knn(c_xyz, xyz, mask, self.k, c_idx)  # (B, S, K)
         w_a, w_b = self.lin1.weight[:, : self.c_in], self.lin1.weight[:, self.c_in :]
         per_point = feats @ w_a.T  # (B, N, C_out)
         c_feats = gather(feats, c_idx)  # (B, S, C)
         per_centroid = c_feats @ (w_b - w_a).T + self.lin1.bias  # (B, S, C_out)
-        h = gather(per_point, nb) + per_centroid[:, :, None, :]  # (B, S, K, C_out)
-        h = th.relu(self.lin2(th.relu(h)))  # (B, S, K, C_out)
-        out = h.amax(dim=2)  # (B, S, C_out)
+        h = gather(per_point, nb).add_(per_centroid[:, :, None, :]).relu_()  # (B, S, K, C_out)
+        h = self.lin2(h).relu_()  # (B, S, K, C_out); in place: these tensors dominate memory traffic
+        out = h.max(dim=2).values  # (B, S, C_out); max's backward is a scatter, amax's a full mask
         return c_xyz, out * c_mask[..., None], c_mask
 
 
@@ -100,6 +133,14 @@ class OffsetAttention(nn.Module):
         x_r = self.merge(x_r.transpose(1, 2).reshape(b, s, d))  # (B, S, D)
         out = x + th.relu(self.norm(self.trans(x - x_r)))
         return out * mask[..., None]
+
+
+# The CPU preset, chosen by benchmarks/learner_update.py: about 25 full C51 updates/s at batch
+# 32 on 2 cores, against 0.5 for the paper's Cs256s128h8. It gives up the second embedding
+# block and width: 32 centroids of 20 neighbours (640 > 513 keeps the coverage condition),
+# 64 channels instead of 256.
+CPU_PRESET = {"arch": "Cs32h4", "k": 20, "embed_dim": 32, "block_dims": (64,), "attn_dim": 64}
+PAPER_PRESET = {"arch": "Cs256s128h8", "k": 32, "embed_dim": 64, "block_dims": (128, 256), "attn_dim": 256}
 
 
 class PointCloudExtractor(BaseFeaturesExtractor):
@@ -161,11 +202,17 @@ class PointCloudExtractor(BaseFeaturesExtractor):
 
     def _features(self, obs: th.Tensor) -> th.Tensor:
         mask = obs[..., -1] > 0.5  # (B, N)
+        # Valid rows come first, so the padding past the fullest cloud of the batch can go:
+        # the same result, and early in an episode far less work.
+        n_eff = max(int(mask.sum(1).max()), 1)
+        obs, mask = obs[:, :n_eff], mask[:, :n_eff].clone()
         mask[:, 0] = True  # the agent row is always there
         xyz = obs[..., XYZ]  # (B, N, 3)
         x = self.embed(obs) * mask[..., None]  # (B, N, C)
-        for block in self.blocks:
-            xyz, x, mask = block(xyz, x, mask, self.fps_ordered)
+        # Same tensor, same neighbourhoods: the key for shared_neighbours().
+        key = (obs.data_ptr(), tuple(obs.shape), obs.stride(), self.k)
+        for b, block in enumerate(self.blocks):
+            xyz, x, mask = block(xyz, x, mask, self.fps_ordered, key + (b,))
         x = self.to_attn(x) * mask[..., None]  # (B, S, D)
         for layer in self.attn:
             x = layer(x, mask)

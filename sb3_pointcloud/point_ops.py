@@ -72,10 +72,15 @@ def knn(query: th.Tensor, xyz: th.Tensor, mask: th.Tensor, k: int, self_idx: th.
 
 
 def gather(feats: th.Tensor, idx: th.Tensor) -> th.Tensor:
-    """Rows of ``feats`` (B, N, C) at ``idx`` (B, S) or (B, S, K): (B, S, C) or (B, S, K, C)."""
+    """Rows of ``feats`` (B, N, C) at ``idx`` (B, S) or (B, S, K): (B, S, C) or (B, S, K, C).
+
+    One ``index_select`` on the flattened rows: much cheaper than ``th.gather`` with an
+    expanded (B, S*K, C) index, forwards and backwards (index_add instead of scatter_add).
+    """
     if feats.dim() != 3 or idx.shape[0] != feats.shape[0]:
         raise ValueError(f"feats must be (B, N, C) and idx (B, ...), got {tuple(feats.shape)} and {tuple(idx.shape)}")
     b, n, c = feats.shape
-    flat = idx.reshape(b, -1)  # (B, S*K)
-    out = th.gather(feats, 1, flat[..., None].expand(-1, -1, c))  # (B, S*K, C)
-    return out.reshape(*idx.shape, c)
+    offset = (th.arange(b, device=idx.device) * n).view(b, *([1] * (idx.dim() - 1)))
+    flat = (idx + offset).reshape(-1)  # (B*S*K,)
+    out = feats.reshape(b * n, c).index_select(0, flat)  # (B*S*K, C)
+    return out.view(*idx.shape, c)

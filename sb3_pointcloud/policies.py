@@ -62,18 +62,23 @@ def _stream(features_dim: int, net_arch: list[int], n_out: int, activation_fn, s
 
 
 class DuelingHead(nn.Module):
-    """Value and advantage streams: (B, F) -> (B, A, n_out), Q = V + A - mean_a A."""
+    """Value and advantage streams: (B, F) -> (B, A, n_out), Q = V + A - mean_a A.
+
+    With ``dueling=False`` (the ablation) there is one stream and Q = A.
+    """
 
     def __init__(self, features_dim: int, n_actions: int, n_out: int, net_arch: list[int], activation_fn,
-                 spectral_norm: bool = True) -> None:
+                 spectral_norm: bool = True, dueling: bool = True) -> None:
         super().__init__()
-        self.n_actions, self.n_out = n_actions, n_out
-        self.value = _stream(features_dim, net_arch, n_out, activation_fn, spectral_norm)
+        self.n_actions, self.n_out, self.dueling = n_actions, n_out, dueling
+        self.value = _stream(features_dim, net_arch, n_out, activation_fn, spectral_norm) if dueling else None
         self.advantage = _stream(features_dim, net_arch, n_actions * n_out, activation_fn, spectral_norm)
 
     def forward(self, features: th.Tensor) -> th.Tensor:
-        v = self.value(features)[:, None, :]  # (B, 1, n_out)
         a = self.advantage(features).view(-1, self.n_actions, self.n_out)  # (B, A, n_out)
+        if not self.dueling:
+            return a
+        v = self.value(features)[:, None, :]  # (B, 1, n_out)
         return v + a - a.mean(dim=1, keepdim=True)  # (B, A, n_out)
 
 
@@ -86,49 +91,50 @@ def _check_discrete(action_space) -> int:
 class DuelingQNetwork(QNetwork):
     """SB3's QNetwork with a dueling head: forward gives (B, A) Q-values."""
 
-    def __init__(self, *args, spectral_norm: bool = True, **kwargs) -> None:
+    def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.spectral_norm = spectral_norm
+        self.spectral_norm, self.dueling = spectral_norm, dueling
         self.q_net = DuelingHead(self.features_dim, _check_discrete(self.action_space), 1, self.net_arch,
-                                 self.activation_fn, spectral_norm)
+                                 self.activation_fn, spectral_norm, dueling)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         return self.q_net(self.extract_features(obs, self.features_extractor)).squeeze(-1)  # (B, A)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm}
+        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm, "dueling": self.dueling}
 
 
 class DuelingQuantileNetwork(QuantileNetwork):
     """sb3-contrib's QuantileNetwork with a dueling head: forward gives (B, Q, A)."""
 
-    def __init__(self, *args, spectral_norm: bool = True, **kwargs) -> None:
+    def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.spectral_norm = spectral_norm
+        self.spectral_norm, self.dueling = spectral_norm, dueling
         self.quantile_net = DuelingHead(self.features_dim, _check_discrete(self.action_space), self.n_quantiles,
-                                        self.net_arch, self.activation_fn, spectral_norm)
+                                        self.net_arch, self.activation_fn, spectral_norm, dueling)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         q = self.quantile_net(self.extract_features(obs, self.features_extractor))  # (B, A, Q)
         return q.transpose(1, 2)  # (B, Q, A)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm}
+        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm, "dueling": self.dueling}
 
 
 class C51Network(QNetwork):
     """A categorical dueling network: ``logits`` (B, A, Z); forward gives the expected Q (B, A)."""
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
-                 spectral_norm: bool = True, **kwargs) -> None:
+                 spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
         super().__init__(*args, **kwargs)
+        self.dueling = dueling
         if n_atoms < 2:
             raise ValueError(f"n_atoms must be >= 2, got {n_atoms}")
         if not v_max > v_min:
             raise ValueError(f"v_max must exceed v_min, got v_min={v_min}, v_max={v_max}")
         self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, float(v_min), float(v_max), spectral_norm
         self.q_net = DuelingHead(self.features_dim, _check_discrete(self.action_space), n_atoms, self.net_arch,
-                                 self.activation_fn, spectral_norm)
+                                 self.activation_fn, spectral_norm, dueling)
         self.register_buffer("support", th.linspace(self.v_min, self.v_max, n_atoms))  # (Z,)
 
     def logits(self, obs: th.Tensor) -> th.Tensor:
@@ -140,7 +146,7 @@ class C51Network(QNetwork):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
-                "v_max": self.v_max, "spectral_norm": self.spectral_norm}
+                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling}
 
 
 def _defaults(kwargs: dict) -> dict:
@@ -153,46 +159,47 @@ def _defaults(kwargs: dict) -> dict:
 class DuelingDQNPolicy(DQNPolicy):
     """DQN policy with the point-cloud extractor and a dueling Q head (spectral norm on)."""
 
-    def __init__(self, *args, spectral_norm: bool = True, **kwargs) -> None:
-        self.spectral_norm = spectral_norm
+    def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
+        self.spectral_norm, self.dueling = spectral_norm, dueling
         super().__init__(*args, **_defaults(kwargs))
 
     def make_q_net(self) -> DuelingQNetwork:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
-        return DuelingQNetwork(**net_args, spectral_norm=self.spectral_norm).to(self.device)
+        return DuelingQNetwork(**net_args, spectral_norm=self.spectral_norm, dueling=self.dueling).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm}
+        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm, "dueling": self.dueling}
 
 
 class DuelingQRDQNPolicy(QRDQNPolicy):
     """QR-DQN policy with the point-cloud extractor and a dueling quantile head."""
 
-    def __init__(self, *args, spectral_norm: bool = True, **kwargs) -> None:
-        self.spectral_norm = spectral_norm
+    def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
+        self.spectral_norm, self.dueling = spectral_norm, dueling
         super().__init__(*args, **_defaults(kwargs))
 
     def make_quantile_net(self) -> DuelingQuantileNetwork:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
-        return DuelingQuantileNetwork(**net_args, spectral_norm=self.spectral_norm).to(self.device)
+        return DuelingQuantileNetwork(**net_args, spectral_norm=self.spectral_norm, dueling=self.dueling).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm}
+        return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm, "dueling": self.dueling}
 
 
 class C51Policy(DQNPolicy):
     """Categorical (C51) dueling policy; support [v_min, v_max] (paper: 0, 415) with n_atoms atoms."""
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
-                 spectral_norm: bool = True, **kwargs) -> None:
+                 spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
         self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, v_min, v_max, spectral_norm
+        self.dueling = dueling
         super().__init__(*args, **_defaults(kwargs))
 
     def make_q_net(self) -> C51Network:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
         return C51Network(**net_args, n_atoms=self.n_atoms, v_min=self.v_min, v_max=self.v_max,
-                          spectral_norm=self.spectral_norm).to(self.device)
+                          spectral_norm=self.spectral_norm, dueling=self.dueling).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
-                "v_max": self.v_max, "spectral_norm": self.spectral_norm}
+                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling}

@@ -1,0 +1,180 @@
+"""Learner speed: one full double-DQN C51 update at batch 32 with 512 points, on this CPU.
+
+An update is: the online net forward + backward on the observations, the online and target
+forwards on the next observations (double-DQN action choice, target distribution), the
+categorical projection, the cross-entropy loss and an Adam step. Ours is timed in several
+configurations; the naive public-style reference (benchmarks/naive_pct.py) in the same run.
+
+    python benchmarks/learner_update.py [--updates 6] [--archs Cs256s128h8 Cs32h4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import statistics
+import sys
+import time
+import warnings
+
+import numpy as np
+import torch as th
+
+sys.path.insert(0, os.path.dirname(__file__))
+from naive_pct import NaivePCT  # noqa: E402
+
+from envs.search_coverage import SearchCoverageEnv  # noqa: E402
+from sb3_pointcloud.extractor import CPU_PRESET, PointCloudExtractor, shared_neighbours  # noqa: E402
+from sb3_pointcloud.policies import DuelingHead  # noqa: E402
+
+B, N_ATOMS, V_MIN, V_MAX, GAMMA = 32, 51, 0.0, 415.0, 0.99
+
+
+def observations(n: int, seed: int = 0, fill: bool = False) -> th.Tensor:
+    """Real env observations (640 x 380 sensor) from steps 30..65 of random walks.
+
+    With ``fill``, every padding row is replaced by a jittered copy of a valid point, so all
+    513 rows are valid: the worst case, a cloud at the 512-point cap.
+    """
+    env = SearchCoverageEnv()
+    rng = np.random.default_rng(seed)
+    out = []
+    ep = seed
+    while len(out) < n:
+        env.reset(seed=ep)
+        ep += 1
+        for t in range(65):
+            obs, _, term, trunc, _ = env.step(rng.choice(np.flatnonzero(env.action_masks())))
+            if t >= 30 and len(out) < n:
+                out.append(obs)
+            if term or trunc:
+                break
+    obs = np.stack(out)
+    if fill:
+        for o in obs:
+            n_valid = int(o[:, -1].sum())
+            src = rng.integers(1, n_valid, size=len(o) - n_valid)
+            o[n_valid:] = o[src]
+            o[n_valid:, :3] += rng.normal(scale=0.01, size=(len(src), 3)).astype(np.float32)
+    return th.as_tensor(obs)
+
+
+def project(next_probs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, support: th.Tensor) -> th.Tensor:
+    """C51 projection of r + gamma * z onto the support, vectorized. (B, Z) -> (B, Z)"""
+    dz = (V_MAX - V_MIN) / (N_ATOMS - 1)
+    tz = (rewards[:, None] + GAMMA * (1 - dones[:, None]) * support[None]).clamp(V_MIN, V_MAX)  # (B, Z)
+    b = (tz - V_MIN) / dz
+    lo, hi = b.floor().long(), b.ceil().long()
+    m = th.zeros_like(next_probs)
+    m.scatter_add_(1, lo, next_probs * (hi.float() - b + (lo == hi).float()))
+    m.scatter_add_(1, hi, next_probs * (b - lo.float()))
+    return m
+
+
+class Ours(th.nn.Module):
+    def __init__(self, space, arch, **kw):
+        super().__init__()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.ex = PointCloudExtractor(space, arch=arch, **kw)
+        self.head = DuelingHead(self.ex.features_dim, 6, N_ATOMS, [256], th.nn.ReLU)
+
+    def forward(self, obs):
+        return self.head(self.ex(obs))
+
+
+def make_update(online, target, support, share_knn: bool):
+    opt = th.optim.Adam(online.parameters(), lr=6.25e-5, eps=1.5e-4)
+
+    def update(obs, next_obs, actions, rewards, dones):
+        with th.no_grad():
+            ctx = shared_neighbours() if share_knn else _null()
+            with ctx:
+                next_a = (online(next_obs).softmax(-1) * support).sum(-1).argmax(1)  # (B,)
+                next_p = target(next_obs).softmax(-1)[th.arange(B), next_a]  # (B, Z)
+            m = project(next_p.float(), rewards, dones, support)
+        logits = online(obs)[th.arange(B), actions].float()  # (B, Z)
+        loss = -(m * logits.log_softmax(-1)).sum(-1).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return float(loss.detach())
+
+    return update
+
+
+class _null:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *a):
+        return False
+
+
+def time_updates(update, batches, n: int) -> float:
+    update(*batches[0])  # warm-up
+    times = []
+    for i in range(n):
+        t0 = time.perf_counter()
+        update(*batches[(i + 1) % len(batches)])
+        times.append(time.perf_counter() - t0)
+    return 1.0 / statistics.median(times)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--updates", type=int, default=6)
+    p.add_argument("--archs", nargs="+", default=["Cs256s128h8"])
+    p.add_argument("--no-cpu-preset", action="store_true", help="skip the CPU preset (extractor.CPU_PRESET)")
+    p.add_argument("--skip-naive", action="store_true")
+    p.add_argument("--fill", action="store_true", help="every one of the 513 rows valid (a full cloud)")
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    th.manual_seed(0)
+    pool = observations(4 * B, fill=args.fill)
+    space = SearchCoverageEnv(sensor_resolution=(8, 6)).observation_space
+    support = th.linspace(V_MIN, V_MAX, N_ATOMS)
+    g = th.Generator().manual_seed(0)
+    batches = []
+    for _ in range(3):
+        i = th.randint(len(pool), (B,), generator=g)
+        j = th.randint(len(pool), (B,), generator=g)
+        batches.append((pool[i], pool[j], th.randint(6, (B,), generator=g), th.rand(B, generator=g) * 10,
+                        (th.rand(B, generator=g) < 0.05).float()))
+    n_valid = float(pool[..., -1].sum(1).mean())
+    res = {"fill": args.fill, "batch": B, "rows": pool.shape[1], "mean_valid_rows": round(n_valid, 1), "threads": th.get_num_threads(),
+           "updates_per_s": {}}
+    configs = [("fp32", {}, False), ("fp32+shared_knn", {}, True), ("bf16+shared_knn", {"bf16": True}, True)]
+    for arch in args.archs:
+        for name, kw, share in configs:
+            online = Ours(space, arch, **kw)
+            target = copy.deepcopy(online).eval()
+            rate = time_updates(make_update(online, target, support, share), batches, args.updates)
+            res["updates_per_s"][f"{arch} {name}"] = round(rate, 2)
+            print(f"{arch:14s} {name:18s} {rate:7.2f} updates/s", flush=True)
+    if not args.no_cpu_preset:
+        kw = dict(CPU_PRESET)
+        online = Ours(space, kw.pop("arch"), **kw)
+        target = copy.deepcopy(online).eval()
+        rate = time_updates(make_update(online, target, support, True), batches, 5 * args.updates)
+        res["updates_per_s"][f"cpu preset {CPU_PRESET['arch']} fp32+shared_knn"] = round(rate, 2)
+        print(f"cpu preset {CPU_PRESET} {rate:7.2f} updates/s", flush=True)
+    if not args.skip_naive:
+        online = NaivePCT()
+        target = copy.deepcopy(online).eval()
+        rate = time_updates(make_update(online, target, support, False), batches, max(3, args.updates // 2))
+        res["updates_per_s"]["naive Cs256s128h8"] = round(rate, 3)
+        print(f"{'naive':14s} {'fp32':18s} {rate:7.3f} updates/s", flush=True)
+        for key, v in list(res["updates_per_s"].items()):
+            if key.startswith("Cs256s128h8"):
+                res.setdefault("ratio_vs_naive", {})[key] = round(v / rate, 1)
+    print(json.dumps(res, indent=1))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
