@@ -1,0 +1,142 @@
+"""Collision-free exploration (the paper's §III), as a mixin over SB3's off-policy loop.
+
+At each env step the ε-greedy proposal is made as usual. If it is illegal, the transition
+(obs, proposal, collision reward, obs, done = 1) goes to the replay buffer's side store, so the
+agent learns what a collision is worth, and a legal action is taken instead: a random legal one
+with probability ε, the masked argmax otherwise. The trajectory goes on. Illegal actions are
+never executed.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import torch as th
+
+from ..buffers import PointCloudReplayBuffer
+
+_EPISODE_KEYS = ("targets_found", "floor_found", "n_points")
+
+
+class MaskedMixin:
+    """Needs ``self._q_values(obs_tensor) -> (B, A)``; used with DQN-like algorithms."""
+
+    def _init_masked(self) -> None:
+        self._n_proposals = 0
+        self._n_illegal = 0
+        self._episode_stats = {k: deque(maxlen=100) for k in _EPISODE_KEYS}
+
+    # ------------------------------------------------------------------------- masks
+    def _env_masks(self) -> np.ndarray:
+        masks = np.stack(self.env.env_method("action_masks")).astype(bool)  # (n_envs, A)
+        return masks
+
+    def masked_argmax(self, observation: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        obs_t, vectorized = self.policy.obs_to_tensor(observation)
+        with th.no_grad():
+            q = self._q_values(obs_t).float()  # (B, A)
+        masks_t = th.as_tensor(np.asarray(masks, dtype=bool).reshape(q.shape), device=q.device)
+        q = q.masked_fill(~masks_t, th.finfo(q.dtype).min)
+        return q.argmax(dim=1).cpu().numpy()
+
+    @staticmethod
+    def _random_legal(masks: np.ndarray) -> np.ndarray:
+        u = np.random.random(masks.shape) * masks  # illegal entries score 0, legal ones (0, 1)
+        return (u + masks * 1e-12).argmax(axis=1)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False, action_masks=None):
+        """ε-greedy (unless deterministic); with ``action_masks`` (B, A), only legal actions."""
+        if action_masks is None:
+            return super().predict(observation, state, episode_start, deterministic)
+        self.policy.set_training_mode(False)
+        masks = np.asarray(action_masks, dtype=bool).reshape(-1, self.action_space.n)
+        actions = self.masked_argmax(observation, masks)
+        if not deterministic:
+            explore = np.random.random(len(masks)) < self.exploration_rate
+            actions = np.where(explore, self._random_legal(masks), actions)
+        vectorized = self.policy.is_vectorized_observation(observation)
+        return (actions if vectorized else actions[0]), state
+
+    # ------------------------------------------------------------------------- rollout
+    def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1):
+        if not isinstance(self.replay_buffer, PointCloudReplayBuffer):
+            raise TypeError(
+                f"{type(self).__name__} needs PointCloudReplayBuffer (it keeps the illegal transitions apart), "
+                f"got {type(self.replay_buffer).__name__}"
+            )
+        masks = self._env_masks()
+        eps = 1.0 if self.num_timesteps < learning_starts else self.exploration_rate
+        explore = np.random.random(n_envs) < eps
+        proposal = np.random.randint(self.action_space.n, size=n_envs)
+        if not explore.all():
+            self.policy.set_training_mode(False)
+            greedy, _ = self.policy.predict(self._last_obs, deterministic=True)
+            proposal = np.where(explore, proposal, greedy)
+        illegal = ~masks[np.arange(n_envs), proposal]
+        self._n_proposals += n_envs
+        self._n_illegal += int(illegal.sum())
+        actions = proposal.copy()
+        if illegal.any():
+            bad = np.flatnonzero(illegal)
+            original = self._last_original_obs if self._last_original_obs is not None else self._last_obs
+            for i in bad:
+                # The env's own word on what this collision would pay.
+                reward = float(self.env.env_method("peek", int(proposal[i]), indices=[int(i)])[0])
+                self.replay_buffer.add_illegal(original[i], int(proposal[i]), reward)
+            sub = self.masked_argmax(self._last_obs[bad], masks[bad])
+            rand = np.random.random(len(bad)) < eps
+            actions[bad] = np.where(rand, self._random_legal(masks[bad]), sub)
+        return actions, actions
+
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
+        for done, info in zip(dones, infos):
+            if done:
+                for k in _EPISODE_KEYS:
+                    if k in info:
+                        self._episode_stats[k].append(info[k])
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _log_masked(self) -> None:
+        if self._n_proposals:
+            self.logger.record("rollout/illegal_proposal_rate", self._n_illegal / self._n_proposals)
+        self.logger.record("rollout/side_store_size", self.replay_buffer.side_count())
+        for k, values in self._episode_stats.items():
+            if values:
+                self.logger.record(f"rollout/ep_{k}_mean", float(np.mean(values)))
+
+
+class WeightedTrainMixin:
+    """A ``train()`` that weights each sample's loss (PER) and feeds priorities back.
+
+    Subclasses give ``_per_sample_loss(data) -> (B,)``. With uniform replay the weights are 1
+    and this is the plain mean.
+    """
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        self.replay_buffer.set_progress(1.0 - self._current_progress_remaining)
+        losses = []
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            per_sample = self._per_sample_loss(data)  # (B,)
+            loss = (data.weights.view(-1) * per_sample).mean()
+            losses.append(float(loss.detach()))
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            if self.max_grad_norm is not None:
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+            self.replay_buffer.update_priorities(data.indices, per_sample.detach().cpu().numpy())
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", float(np.mean(losses)))
+        if self.replay_buffer.prioritized:
+            self.logger.record("train/per_beta", self.replay_buffer.beta)
+        self._log_masked()
+
+
+def replay_setup(replay_buffer_kwargs: dict | None, n_steps: int, gamma: float, prioritized: bool) -> dict:
+    """Our buffer's kwargs; the user's replay_buffer_kwargs win."""
+    return {"n_steps": n_steps, "gamma": gamma, "prioritized": prioritized, **(replay_buffer_kwargs or {})}
