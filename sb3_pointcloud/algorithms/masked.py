@@ -79,7 +79,9 @@ class MaskedMixin:
         actions = proposal.copy()
         if illegal.any():
             bad = np.flatnonzero(illegal)
-            original = self._last_original_obs if self._last_original_obs is not None else self._last_obs
+            # SB3 keeps _last_original_obs current only under VecNormalize; otherwise it lags a
+            # step behind, and _last_obs is the unnormalised observation.
+            original = self._last_original_obs if self._vec_normalize_env is not None else self._last_obs
             for i in bad:
                 # The env's own word on what this collision would pay.
                 reward = float(self.env.env_method("peek", int(proposal[i]), indices=[int(i)])[0])

@@ -1,0 +1,143 @@
+"""PointCloudReplayBuffer: n-step against hand-computed returns, PER statistics, side store, codec."""
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from envs.search_coverage import SearchCoverageEnv
+from sb3_pointcloud.buffers import ObsCodec, PointCloudReplayBuffer, SumTree
+
+SPACE = spaces.Box(-1, 1, (9, 11), np.float32)
+ACT = spaces.Discrete(6)
+
+
+def _obs(v: float) -> np.ndarray:
+    """A valid observation whose agent x-coordinate tags it."""
+    o = np.zeros((1, 9, 11), np.float32)
+    o[0, 0, 0] = v
+    o[0, 0, 5] = 1
+    o[0, 0, 10] = 1
+    return o
+
+
+def _fill(buf, rewards, dones, timeouts=None):
+    timeouts = timeouts or [False] * len(rewards)
+    for t, (r, d, to) in enumerate(zip(rewards, dones, timeouts)):
+        buf.add(_obs(t / 100), _obs((t + 1) / 100), np.array([t % 6]), np.array([r]), np.array([d or to]),
+                [{"TimeLimit.truncated": to}])
+
+
+def test_n_step_returns_match_hand_computed_with_illegal_interleaved():
+    g = 0.9
+    buf = PointCloudReplayBuffer(50, SPACE, ACT, device="cpu", n_steps=3, gamma=g)
+    # Episode 1: rewards 1, 2, 4, 8 then done. Illegal proposals are stored between steps.
+    for t, r in enumerate([1.0, 2.0, 4.0, 8.0]):
+        _fill_one(buf, t, r, done=(t == 3))
+        buf.add_illegal(_obs(0.5), 3, 0.0)
+    # Episode 2: rewards 16, 32, truncated (timeout) at its second step.
+    _fill_one(buf, 4, 16.0, done=False)
+    _fill_one(buf, 5, 32.0, done=True, timeout=True)
+    obs, act, nxt, done, ret, disc = buf._get_samples_at(np.arange(6), np.zeros(6, np.int64), None)
+    expected = [
+        (1 + g * 2 + g * g * 4, 0.0, g**3, 3 / 100),  # bootstraps from next_obs of step 2
+        (2 + g * 4 + g * g * 8, 1.0, g**3, 4 / 100),  # reaches the done at step 3
+        (4 + g * 8, 1.0, g**2, 4 / 100),
+        (8.0, 1.0, g, 4 / 100),
+        (16 + g * 32, 0.0, g**2, 6 / 100),  # a timeout is not a terminal: it bootstraps
+        (32.0, 0.0, g, 6 / 100),  # the newest transition: nothing past it is used
+    ]
+    for i, (r, d, k, nx) in enumerate(expected):
+        assert ret[i] == pytest.approx(r, rel=1e-6), i
+        assert done[i] == d and disc[i] == pytest.approx(k) and nxt[i, 0, 0] == pytest.approx(nx, abs=1e-4), i
+    assert buf.side_count() == 4
+
+
+def _fill_one(buf, t, r, done, timeout=False):
+    buf.add(_obs(t / 100), _obs((t + 1) / 100), np.array([t % 6]), np.array([r]), np.array([done]),
+            [{"TimeLimit.truncated": timeout}])
+
+
+def test_side_samples_are_terminal_self_loops_mixed_by_counts():
+    buf = PointCloudReplayBuffer(100, SPACE, ACT, device="cpu", n_steps=3)
+    _fill(buf, [1.0] * 30, [False] * 30)
+    for _ in range(10):
+        buf.add_illegal(_obs(0.77), 4, -1.0)
+    np.random.seed(0)
+    n_side, n_total = 0, 0
+    for _ in range(200):
+        s = buf.sample(32)
+        side = s.indices < 0
+        n_side += side.sum()
+        n_total += len(side)
+        assert (s.dones[th.as_tensor(side)] == 1).all()
+        assert (s.actions[th.as_tensor(side)] == 4).all() and (s.rewards[th.as_tensor(side)] == -1).all()
+        np.testing.assert_array_equal(s.observations[side].numpy(), s.next_observations[side].numpy())
+    assert n_side / n_total == pytest.approx(10 / 40, abs=0.02)
+
+
+def test_per_draws_in_proportion_to_priority_alpha():
+    alpha = 0.6
+    buf = PointCloudReplayBuffer(64, SPACE, ACT, device="cpu", n_steps=1, prioritized=True, alpha=alpha, beta=0.5)
+    _fill(buf, [0.0] * 8, [False] * 8)
+    pr = np.array([1, 2, 3, 4, 5, 6, 7, 8], dtype=np.float64)
+    buf.update_priorities(np.arange(8), pr - buf.priority_eps)
+    np.random.seed(1)
+    counts = np.zeros(8)
+    for _ in range(3000):
+        slots, _ = buf._draw(16)
+        counts += np.bincount(slots, minlength=64)[:8]
+    p = pr**alpha / (pr**alpha).sum()
+    freq = counts / counts.sum()
+    # 48,000 draws: the standard error of each frequency is below 0.002.
+    np.testing.assert_allclose(freq, p, atol=0.006)
+    slots, w = buf._draw(8)
+    expected = (8 * (pr[slots] ** alpha / (pr**alpha).sum())) ** (-0.5)
+    np.testing.assert_allclose(w, expected / expected.max(), rtol=1e-5)
+
+
+def test_per_new_transitions_get_the_max_priority_and_beta_anneals():
+    buf = PointCloudReplayBuffer(16, SPACE, ACT, device="cpu", n_steps=1, prioritized=True, alpha=1.0)
+    _fill(buf, [0.0] * 2, [False] * 2)
+    buf.update_priorities(np.array([0]), np.array([5.0]))
+    _fill(buf, [0.0], [False])
+    assert buf.tree.get(np.array([2]))[0] == pytest.approx(5.0 + buf.priority_eps)
+    buf.set_progress(0.5)
+    assert buf.beta == pytest.approx(0.7)
+
+
+def test_sum_tree_find_against_cumsum(rng):
+    tree = SumTree(37)
+    vals = rng.random(37)
+    tree.set(np.arange(37), vals)
+    assert tree.total == pytest.approx(vals.sum())
+    mass = rng.random(500) * vals.sum()
+    np.testing.assert_array_equal(tree.find(mass), np.searchsorted(np.cumsum(vals), mass, side="right"))
+
+
+def test_codec_round_trip_on_env_observations(rng):
+    env = SearchCoverageEnv(sensor_resolution=(80, 48))
+    obs, _ = env.reset(seed=0)
+    for _ in range(20):
+        obs, *_ = env.step(rng.choice(np.flatnonzero(env.action_masks())))
+    codec = ObsCodec(env.observation_space)
+    back = codec.decode(codec.encode(obs[None]))[0]
+    np.testing.assert_allclose(back, obs, atol=1.0 / 32767)
+    np.testing.assert_array_equal(back[:, 5:], obs[:, 5:])
+
+
+def test_compact_storage_fits_a_million_transitions_in_8_gb():
+    env = SearchCoverageEnv(sensor_resolution=(8, 6))
+    buf = PointCloudReplayBuffer(1000, env.observation_space, env.action_space, device="cpu")
+    assert buf.nbytes_per_transition() * 1_000_000 < 8e9
+    plain = 2 * int(np.prod(env.observation_space.shape)) * 4
+    assert buf.nbytes_per_transition() < plain / 5
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="compress=True needs"):
+        PointCloudReplayBuffer(10, spaces.Box(-1, 1, (4, 3)), ACT, device="cpu")
+    with pytest.raises(ValueError, match="n_steps"):
+        PointCloudReplayBuffer(10, SPACE, ACT, device="cpu", n_steps=0)
+    with pytest.raises(ValueError, match="Discrete"):
+        PointCloudReplayBuffer(10, SPACE, spaces.Box(-1, 1, (2,)), device="cpu")
