@@ -246,9 +246,42 @@ class SearchCoverageEnv(gym.Env):
         keys, _ = self.view.scan(pose, self._scan_rng())
         return self._reward(self.map.class_counts(self.map.new_keys(keys)))
 
+    def peek_path(self, actions) -> float:
+        """The total reward that ``step``-ing through ``actions`` would return, changing nothing.
+
+        Voxels seen twice along the path count once; an illegal action ends the path with
+        ``collision_reward``, as it would end the episode. This is the look-ahead oracle's power.
+        """
+        self._require_reset("peek_path")
+        acts = [self._check_action(a) for a in actions]
+        saved = self._pose
+        seen: set[int] = set()
+        total = 0.0
+        try:
+            for a in acts:
+                pose = self._next_pose(a)
+                if pose is None:
+                    total += float(self.config.reward.collision_reward)
+                    break
+                self._pose = pose
+                keys, _ = self.view.scan(pose, self._scan_rng())
+                new = self.map.new_keys(keys)
+                new = new[~np.isin(new, np.fromiter(seen, np.int64, len(seen)))] if seen else new
+                seen.update(new.tolist())
+                total += self._reward(self.map.class_counts(new))
+        finally:
+            self._pose = saved
+        return total
+
     @property
     def pose(self) -> tuple[int, int, int]:
+        """The agent's cell and heading (0..3, quarter turns counter-clockwise from +x)."""
         return self._pose
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        """(nx, ny) cells of the scene; with the observation's scale s = max(nx, ny) / 2."""
+        return self.static.shape
 
     @property
     def layout(self) -> Layout | None:

@@ -1,0 +1,273 @@
+"""Classic baselines, each with SB3's ``predict``, so the evaluation treats them like models.
+
+Each is built on the env it acts in (a gymnasium env, wrapped or not) and uses only the env's
+public API: ``action_masks()``, ``peek(a)`` / ``peek_path(actions)`` (the oracles), ``pose``,
+``grid_shape`` and the observation.
+
+- ``GreedyOracle``: the paper's baseline; the legal action with the highest ``peek``. Ties go to
+  the lowest action index (forward, backward, left, right, rotate cw, rotate ccw).
+- ``RandomLegal``: uniform over the legal actions.
+- ``Lookahead(k)``: the best k-step action sequence by ``peek_path`` (an upper reference);
+  sequences that revisit a pose are pruned; ties go to the higher immediate reward, then to
+  the lowest index. ``Lookahead(1)`` is greedy.
+- ``Frontier``: no oracle. Walks (BFS over poses on the cells it believes free) to the
+  nearest pose from which an unobserved floor cell lies in view, and scans.
+- ``Lawnmower``: no oracle. A boustrophedon sweep of waypoints, each reached by BFS and
+  faced along the sweep.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections import deque
+
+import numpy as np
+
+FORWARD, BACKWARD, LEFT, RIGHT, ROTATE_CW, ROTATE_CCW = range(6)
+_STEPS = ((1, 0), (0, 1), (-1, 0), (0, -1))  # heading 0..3
+_MOVE_OFFSET = {FORWARD: 0, BACKWARD: 2, LEFT: 1, RIGHT: 3}
+# Observation channels (the env's documented layout).
+_XYZ, _WALL, _FLOOR, _TARGET, _OBSTACLE, _VALID = slice(0, 3), 6, 7, 8, 9, 10
+
+
+def _attr(env, name):
+    return env.get_wrapper_attr(name)
+
+
+class Baseline:
+    """Common ``predict``; subclasses give ``act(obs) -> int``."""
+
+    name = "baseline"
+
+    def __init__(self, env) -> None:
+        self.env = env
+
+    def reset(self) -> None:
+        """Forget any per-episode memory (called by the evaluation at each reset)."""
+
+    def act(self, obs: np.ndarray) -> int:
+        raise NotImplementedError
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        obs = np.asarray(observation)
+        if obs.ndim == 3:
+            if len(obs) != 1:
+                raise ValueError(f"{type(self).__name__} acts in one env; got a batch of {len(obs)} observations")
+            return np.array([self.act(obs[0])]), state
+        return np.array(self.act(obs)), state
+
+
+def _next_pose(pose, a):
+    x, y, h = pose
+    if a == ROTATE_CW:
+        return (x, y, (h - 1) % 4)
+    if a == ROTATE_CCW:
+        return (x, y, (h + 1) % 4)
+    dx, dy = _STEPS[(h + _MOVE_OFFSET[a]) % 4]
+    return (x + dx, y + dy, h)
+
+
+class GreedyOracle(Baseline):
+    name = "greedy"
+
+    def act(self, obs):
+        mask = _attr(self.env, "action_masks")()
+        peek = _attr(self.env, "peek")
+        legal = np.flatnonzero(mask)
+        rewards = np.array([peek(int(a)) for a in legal])
+        return int(legal[int(np.argmax(rewards))])  # argmax: the first, lowest index, of ties
+
+
+class RandomLegal(Baseline):
+    name = "random"
+
+    def __init__(self, env, seed: int = 0) -> None:
+        super().__init__(env)
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs):
+        return int(self.rng.choice(np.flatnonzero(_attr(self.env, "action_masks")())))
+
+
+class Lookahead(Baseline):
+    def __init__(self, env, k: int = 2) -> None:
+        super().__init__(env)
+        if not isinstance(k, int) or k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {k!r}")
+        self.k = k
+        self.name = f"lookahead-{k}"
+
+    def act(self, obs):
+        mask = _attr(self.env, "action_masks")()
+        peek_path = _attr(self.env, "peek_path")
+        start = _attr(self.env, "pose")
+        best, best_key = None, None
+        for seq in itertools.product(range(6), repeat=self.k):
+            if not mask[seq[0]]:
+                continue
+            poses, pose = {start}, start
+            ok = True
+            for a in seq:
+                pose = _next_pose(pose, a)
+                if pose in poses:  # revisits add nothing a shorter path would not
+                    ok = False
+                    break
+                poses.add(pose)
+            if not ok and len(seq) > 1:
+                continue
+            key = (peek_path(seq), peek_path(seq[:1]), -seq[0])
+            if best_key is None or key > best_key:
+                best, best_key = seq[0], key
+        if best is None:  # every legal path revisits: fall back to greedy
+            return GreedyOracle(self.env).act(obs)
+        return int(best)
+
+
+class _Navigator(Baseline):
+    """Shared memory of blocked cells and BFS over poses on the cells believed free."""
+
+    def __init__(self, env) -> None:
+        super().__init__(env)
+        self.reset()
+
+    def reset(self) -> None:
+        self.blocked: set[tuple[int, int]] = set()
+        self.visited: set[tuple[int, int]] = set()
+
+    def _world(self, obs):
+        nx, ny = _attr(self.env, "grid_shape")
+        s = max(nx, ny) / 2.0
+        valid = obs[:, _VALID] > 0.5
+        xyz = obs[valid, _XYZ] * s + np.array([nx / 2.0, ny / 2.0, 0.0])
+        return xyz, obs[valid], (nx, ny)
+
+    def _learn(self, obs) -> tuple[int, int]:
+        pose = _attr(self.env, "pose")
+        self.visited.add(pose[:2])
+        mask = _attr(self.env, "action_masks")()
+        for a in (FORWARD, BACKWARD, LEFT, RIGHT):
+            if not mask[a]:
+                self.blocked.add(_next_pose(pose, a)[:2])
+        return _attr(self.env, "grid_shape")
+
+    def _bfs(self, start, goal_test, shape):
+        """First action of a shortest pose path to a goal pose, or None."""
+        nx, ny = shape
+        prev = {start: None}
+        q = deque([start])
+        while q:
+            pose = q.popleft()
+            if pose != start and goal_test(pose):
+                while prev[pose][0] != start:
+                    pose = prev[pose][0]
+                return prev[pose][1]
+            for a in range(6):
+                nxt = _next_pose(pose, a)
+                x, y = nxt[:2]
+                if not (0 < x < nx - 1 and 0 < y < ny - 1) or (x, y) in self.blocked or nxt in prev:
+                    continue
+                prev[nxt] = (pose, a)
+                q.append(nxt)
+        return None
+
+
+class Frontier(_Navigator):
+    """Nearest unobserved floor cell, by BFS to a pose that has it in view.
+
+    A cell counts as observed when the floor voxel holding its centre is in the cloud.
+
+    :param voxel: the env's background voxel size (0.88)
+    :param view: (near, far) depths at which the floor is in view (4.06 to 5 cells with the
+        default sensor 1.6 cells up, level, 43° tall)
+    """
+
+    name = "frontier"
+
+    def __init__(self, env, voxel: float = 0.88, view: tuple[float, float] = (4.1, 5.0), fov: float = 57.0) -> None:
+        self.voxel, self.view, self.half_fov = voxel, view, math.radians(fov) / 2
+        super().__init__(env)
+
+    def act(self, obs):
+        shape = self._learn(obs)
+        nx, ny = shape
+        xyz, rows, _ = self._world(obs)
+        vox = {tuple(v) for v in np.floor(xyz[rows[:, _FLOOR] > 0, :2] / self.voxel).astype(int).tolist()}
+        unseen = [(x, y) for x in range(1, nx - 1) for y in range(1, ny - 1)
+                  if (x, y) not in self.blocked
+                  and (int((x + 0.5) // self.voxel), int((y + 0.5) // self.voxel)) not in vox]
+        if not unseen:
+            return ROTATE_CCW
+        cells = np.array(unseen, dtype=np.float64)
+        near, far = self.view
+        tan = math.tan(self.half_fov)
+
+        def sees_unseen(pose):
+            x, y, h = pose
+            fx, fy = _STEPS[h]
+            d = cells - (x, y)
+            depth = d[:, 0] * fx + d[:, 1] * fy
+            lateral = np.abs(-d[:, 0] * fy + d[:, 1] * fx)
+            return bool(((depth >= near) & (depth <= far) & (lateral <= depth * tan)).any())
+
+        a = self._bfs(_attr(self.env, "pose"), sees_unseen, shape)
+        return int(a) if a is not None else ROTATE_CCW
+
+
+class Lawnmower(_Navigator):
+    name = "lawnmower"
+
+    def __init__(self, env, spacing: int = 3) -> None:
+        self.spacing = spacing
+        super().__init__(env)
+
+    def reset(self) -> None:
+        super().reset()
+        self.waypoints: deque | None = None
+
+    def _plan(self, shape, start):
+        nx, ny = shape
+        rows = list(range(1, ny - 1, self.spacing))
+        pts = []
+        for i, y in enumerate(rows):
+            xs = (1, nx - 2) if i % 2 == 0 else (nx - 2, 1)
+            h = 0 if xs[1] > xs[0] else 2
+            pts += [(xs[0], y, h), (xs[1], y, h), (xs[1], y, 1)]
+        return deque(pts)
+
+    def act(self, obs):
+        shape = self._learn(obs)
+        start = _attr(self.env, "pose")
+        if self.waypoints is None:
+            self.waypoints = self._plan(shape, start)
+        for _ in range(len(self.waypoints) + 1):
+            if not self.waypoints:
+                self.waypoints = self._plan(shape, start)
+            goal = self.waypoints[0]
+            if start == goal or goal[:2] in self.blocked:
+                self.waypoints.popleft()
+                continue
+            a = self._bfs(start, lambda p, g=goal: p == g, shape)
+            if a is None:
+                self.waypoints.popleft()
+                continue
+            return int(a)
+        return ROTATE_CCW
+
+
+BASELINES = {"greedy": GreedyOracle, "random": RandomLegal, "frontier": Frontier, "lawnmower": Lawnmower}
+
+
+def make_baseline(name: str, env, seed: int = 0) -> Baseline:
+    """``greedy``, ``random``, ``frontier``, ``lawnmower`` or ``lookahead-K``."""
+    if name.startswith("lookahead-"):
+        try:
+            k = int(name.split("-", 1)[1])
+        except ValueError:
+            raise ValueError(f"baseline {name!r}: lookahead needs an integer depth, e.g. lookahead-2") from None
+        return Lookahead(env, k)
+    if name == "random":
+        return RandomLegal(env, seed)
+    if name not in BASELINES:
+        raise ValueError(f"unknown baseline {name!r}; choose from {sorted(BASELINES)} or lookahead-K")
+    return BASELINES[name](env)

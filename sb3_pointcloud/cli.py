@@ -1,0 +1,157 @@
+"""``python -m sb3_pointcloud <command>`` (console script ``sb3-pointcloud``).
+
+Commands here: ``evaluate`` (the paper's protocol), ``plot-training`` (learning curves from
+monitor logs) and ``record-episode`` (trajectory figure, GIF, PLY). Training through rl_zoo3
+comes with the zoo issue.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import sys
+
+import numpy as np
+
+
+def parse_kwargs(items: list[str] | None) -> dict:
+    """zoo-style ``key:value`` pairs; values are Python literals where they parse."""
+    out = {}
+    for item in items or []:
+        if ":" not in item:
+            raise SystemExit(f"--env-kwargs expects key:value, got {item!r}")
+        key, value = item.split(":", 1)
+        try:
+            out[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[key] = value
+    return out
+
+
+def make_env(env_id: str, env_kwargs: dict, steps: int | None = None):
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the ids)
+
+    kwargs = dict(env_kwargs)
+    if steps is not None:
+        kwargs.setdefault("max_episode_steps", steps)
+    try:
+        return gym.make(env_id, **kwargs)
+    except gym.error.Error as err:
+        raise SystemExit(f"--env {env_id!r}: {err}") from None
+
+
+def cmd_evaluate(args) -> int:
+    from tqdm.auto import tqdm
+
+    from .evaluation import agent_label, load_agent, run_agent, write_results
+
+    env_kwargs = parse_kwargs(args.env_kwargs)
+    runs = {}
+    with tqdm(total=len(args.agents) * args.episodes * args.steps, unit="step", disable=args.no_progress) as bar:
+        for spec in args.agents:
+            env = make_env(args.env, env_kwargs, args.steps)
+            try:
+                agent = load_agent(spec, env, seed=args.seed)
+            except ValueError as err:
+                raise SystemExit(f"--agents {spec!r}: {err}") from None
+            bar.set_description(agent_label(spec))
+            runs[agent_label(spec)] = run_agent(agent, env, args.episodes, args.steps, seed=args.seed, progress=bar)
+    meta = {"env": args.env, "env_kwargs": env_kwargs, "episodes": args.episodes, "steps": args.steps}
+    summary = write_results(runs, args.out, args.seed, meta)
+    print(f"{'agent':24s} {'points@' + str(args.steps):>16s} {'IQM':>8s} {'AUC':>14s} {'1st target':>10s} {'coll':>5s}")
+    for name, s in summary["agents"].items():
+        fp, auc, ft = s["final_points"], s["auc"], s["time_to_first_target"]["mean"]
+        print(f"{name:24s} {fp['mean']:9.1f} ± {fp['ci95']:4.1f} {fp['iqm']:8.1f} {auc['mean']:8.1f} ± {auc['ci95']:3.1f}"
+              f" {ft if ft is not None else float('nan'):10.1f} {s['collisions']:5d}")
+    print(f"wrote {os.path.join(args.out, 'episodes.csv')}, summary.json, comparison.png")
+    return 0
+
+
+def cmd_plot_training(args) -> int:
+    from .plots import plot_training
+
+    try:
+        plot_training(args.logdirs, args.out)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_record_episode(args) -> int:
+    from .evaluation import _accepts_masks, load_agent
+    from .plots import plot_episode, write_gif, write_ply
+
+    env = make_env(args.env, {**parse_kwargs(args.env_kwargs), "render_mode": "rgb_array"}, args.steps)
+    agent = load_agent(args.agent, env, seed=args.seed)
+    obs, info = env.reset(seed=args.seed)
+    if hasattr(agent, "reset"):
+        agent.reset()
+    grid = env.get_wrapper_attr("grid_shape")
+    pose = env.get_wrapper_attr
+    frames = [{"obs": obs, "pose": pose("pose"), "grid_shape": grid}]
+    images = [env.render()]
+    takes_masks = _accepts_masks(agent)
+    for _ in range(args.steps):
+        kw = {"action_masks": env.get_wrapper_attr("action_masks")()} if takes_masks else {}
+        action, _ = agent.predict(obs, deterministic=True, **kw)
+        obs, _, term, trunc, info = env.step(int(np.asarray(action).reshape(())))
+        frames.append({"obs": obs, "pose": pose("pose"), "grid_shape": grid})
+        images.append(env.render())
+        if term or trunc:
+            break
+    os.makedirs(args.out, exist_ok=True)
+    plot_episode(frames, os.path.join(args.out, "trajectory.png"))
+    write_gif(images, os.path.join(args.out, "episode.gif"))
+    n = write_ply(frames[-1]["obs"], grid, os.path.join(args.out, "cloud.ply"))
+    print(json.dumps({"steps": len(frames) - 1, "points": n, "targets_found": info["targets_found"],
+                      "floor_found": info["floor_found"], "out": args.out}))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sb3-pointcloud", description="Point-cloud RL for active search and coverage")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    e = sub.add_parser("evaluate", help="the paper's protocol: N episodes x T steps per agent")
+    e.add_argument("--agents", nargs="+", required=True,
+                   help="greedy random frontier lawnmower lookahead-K, or model .zip files")
+    e.add_argument("--env", default="SearchCoverage-v0")
+    e.add_argument("--env-kwargs", nargs="*", default=[], help="key:value pairs, as in the zoo")
+    e.add_argument("--episodes", type=int, default=100)
+    e.add_argument("--steps", type=int, default=100)
+    e.add_argument("--seed", type=int, default=0, help="episode e uses reset(seed=seed + e)")
+    e.add_argument("--out", default="results/evaluation")
+    e.add_argument("--no-progress", action="store_true")
+    e.set_defaults(func=cmd_evaluate)
+
+    t = sub.add_parser("plot-training", help="learning curves (paper's EMA 0.99 / 0.997) from monitor logs")
+    t.add_argument("logdirs", nargs="+")
+    t.add_argument("--out", default="training.png")
+    t.set_defaults(func=cmd_plot_training)
+
+    r = sub.add_parser("record-episode", help="trajectory.png, episode.gif and cloud.ply of one episode")
+    r.add_argument("--agent", default="greedy")
+    r.add_argument("--env", default="SearchCoverage-v0")
+    r.add_argument("--env-kwargs", nargs="*", default=[])
+    r.add_argument("--steps", type=int, default=100)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--out", default="results/episode")
+    r.set_defaults(func=cmd_record_episode)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    for name in ("episodes", "steps"):
+        if getattr(args, name, 1) is not None and getattr(args, name, 1) < 1:
+            raise SystemExit(f"--{name} must be >= 1, got {getattr(args, name)}")
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

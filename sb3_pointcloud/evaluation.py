@@ -1,0 +1,206 @@
+"""The paper's evaluation protocol: N episodes x T steps per agent, on the same layouts.
+
+Episode ``e`` of every agent starts from ``env.reset(seed=seed + e)``, so all agents see the
+same layouts and start poses. Each step records |T| + |F| (the points that the reward
+counts). An episode that ends early (a collision on the bare env) keeps its last value for
+the remaining steps, and the collision is counted.
+
+Outputs (see :func:`write_results`):
+
+- ``episodes.csv``, long format: ``agent, episode, seed, step, points, targets, floor``;
+- ``summary.json``, per agent: the mean and 95 % CI (Student t) of the points at each step,
+  the best and worst trajectories (by final points), the final points (mean, CI, and the IQM
+  with a stratified-bootstrap 95 % CI from rliable), the area under the points-versus-step
+  curve (the mean points over steps 1..T), the time to first target and the collisions;
+- ``comparison.png``: the paper's baseline figure (see :mod:`.plots`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import tempfile
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+
+CSV_FIELDS = ("agent", "episode", "seed", "step", "points", "targets", "floor")
+
+
+def _points(info: dict) -> tuple[int, int, int]:
+    t, f = int(info["targets_found"]), int(info["floor_found"])
+    return t + f, t, f
+
+
+def run_agent(agent, env: gym.Env, episodes: int, steps: int, seed: int = 0, progress=None) -> dict[str, np.ndarray]:
+    """Roll ``agent`` (anything with SB3's ``predict``) for the protocol.
+
+    Masked models get the env's masks (``predict(..., action_masks=...)``) when they accept them.
+
+    :return: ``points``, ``targets``, ``floor`` (episodes, steps + 1) int arrays,
+        ``first_target`` (episodes,) (-1: never), ``collisions`` (episodes,)
+    """
+    shape = (episodes, steps + 1)
+    out = {k: np.zeros(shape, dtype=np.int64) for k in ("points", "targets", "floor")}
+    first = np.full(episodes, -1, dtype=np.int64)
+    collisions = np.zeros(episodes, dtype=np.int64)
+    masks_fn = env.get_wrapper_attr("action_masks")
+    takes_masks = _accepts_masks(agent)
+    for e in range(episodes):
+        obs, info = env.reset(seed=seed + e)
+        if hasattr(agent, "reset"):
+            agent.reset()
+        row = [_points(info)]
+        if info["targets_found"] > 0:
+            first[e] = 0
+        for t in range(1, steps + 1):
+            kw = {"action_masks": masks_fn()} if takes_masks else {}
+            action, _ = agent.predict(obs, deterministic=True, **kw)
+            obs, _, terminated, truncated, info = env.step(int(np.asarray(action).reshape(())))
+            row.append(_points(info))
+            if first[e] < 0 and info["targets_found"] > 0:
+                first[e] = t
+            if info.get("collided"):
+                collisions[e] += 1
+            if progress is not None:
+                progress.update(1)
+            if terminated or truncated:
+                if progress is not None:
+                    progress.update(steps - t)
+                break
+        row += [row[-1]] * (steps + 1 - len(row))
+        arr = np.array(row)
+        out["points"][e], out["targets"][e], out["floor"][e] = arr[:, 0], arr[:, 1], arr[:, 2]
+    out["first_target"], out["collisions"] = first, collisions
+    return out
+
+
+def _accepts_masks(agent) -> bool:
+    import inspect
+
+    try:
+        return "action_masks" in inspect.signature(agent.predict).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def _t_ci(x: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and half-width of the 95 % Student-t interval."""
+    from scipy import stats
+
+    n = x.shape[axis]
+    mean = x.mean(axis=axis)
+    if n < 2:
+        return mean, np.zeros_like(mean, dtype=np.float64)
+    sem = x.std(axis=axis, ddof=1) / math.sqrt(n)
+    return mean, sem * stats.t.ppf(0.975, n - 1)
+
+
+def iqm_ci(finals: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """rliable's IQM of the final points, with a stratified-bootstrap 95 % CI."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    np.random.seed(seed)  # rliable draws from numpy's global generator
+    scores = {"a": np.asarray(finals, dtype=np.float64).reshape(-1, 1)}
+    point, ci = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps)
+    return float(point["a"][0]), float(ci["a"][0, 0]), float(ci["a"][1, 0])
+
+
+def summarize(run: dict[str, np.ndarray]) -> dict[str, Any]:
+    pts = run["points"].astype(np.float64)
+    mean, half = _t_ci(pts)
+    finals = pts[:, -1]
+    f_mean, f_half = _t_ci(finals)
+    best, worst = int(np.argmax(finals)), int(np.argmin(finals))
+    auc = pts[:, 1:].mean(axis=1)
+    a_mean, a_half = _t_ci(auc)
+    iqm, iqm_lo, iqm_hi = iqm_ci(finals)
+    ft = run["first_target"]
+    found = ft >= 0
+    return {
+        "episodes": int(pts.shape[0]),
+        "steps": int(pts.shape[1] - 1),
+        "mean": mean.round(3).tolist(),
+        "ci95_low": (mean - half).round(3).tolist(),
+        "ci95_high": (mean + half).round(3).tolist(),
+        "best": {"episode": best, "points": pts[best].astype(int).tolist()},
+        "worst": {"episode": worst, "points": pts[worst].astype(int).tolist()},
+        "final_points": {"mean": round(float(f_mean), 2), "ci95": round(float(f_half), 2),
+                         "iqm": round(iqm, 2), "iqm_ci95": [round(iqm_lo, 2), round(iqm_hi, 2)],
+                         "min": int(finals.min()), "max": int(finals.max())},
+        "auc": {"mean": round(float(a_mean), 2), "ci95": round(float(a_half), 2)},
+        "time_to_first_target": {"mean": round(float(ft[found].mean()), 2) if found.any() else None,
+                                 "median": float(np.median(ft[found])) if found.any() else None,
+                                 "never_found": int((~found).sum())},
+        "collisions": int(run["collisions"].sum()),
+    }
+
+
+def _atomic_write(path: str, write: Callable) -> None:
+    """Write to a temporary file beside ``path``, then rename: never a half-written result."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def write_results(runs: dict[str, dict[str, np.ndarray]], out: str, seed: int, meta: dict | None = None) -> dict:
+    """episodes.csv, summary.json and comparison.png in ``out``; returns the summary."""
+    def csv_rows(f):
+        w = csv.writer(f)
+        w.writerow(CSV_FIELDS)
+        for agent, run in runs.items():
+            n_ep, n_t = run["points"].shape
+            for e in range(n_ep):
+                for t in range(n_t):
+                    w.writerow((agent, e, seed + e, t, run["points"][e, t], run["targets"][e, t], run["floor"][e, t]))
+
+    _atomic_write(os.path.join(out, "episodes.csv"), csv_rows)
+    summary = {"meta": {**(meta or {}), "seed": seed}, "agents": {a: summarize(r) for a, r in runs.items()}}
+    _atomic_write(os.path.join(out, "summary.json"), lambda f: json.dump(summary, f, indent=1))
+    from .plots import plot_comparison
+
+    plot_comparison(summary, os.path.join(out, "comparison.png"))
+    return summary
+
+
+def load_agent(spec: str, env: gym.Env, seed: int = 0):
+    """A baseline name (greedy, random, frontier, lawnmower, lookahead-K) or a model .zip."""
+    from .baselines import make_baseline
+
+    if spec.endswith(".zip") or os.path.exists(spec):
+        return load_model(spec)
+    return make_baseline(spec, env, seed=seed)
+
+
+def load_model(path: str):
+    """Load a saved model with the algorithm its policy class belongs to (for inference)."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    from .algorithms import MaskedDQN, MaskedQRDQN, Rainbow
+    from .policies import C51Policy, DuelingQRDQNPolicy
+
+    if not os.path.exists(path):
+        raise ValueError(f"model file {path!r} does not exist")
+    data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
+    policy = data.get("policy_class")
+    cls = Rainbow if policy is C51Policy else MaskedQRDQN if policy is DuelingQRDQNPolicy else MaskedDQN
+    return cls.load(path, buffer_size=1, device="cpu")
+
+
+def agent_label(spec: str) -> str:
+    if spec.endswith(".zip"):
+        parent = os.path.basename(os.path.dirname(os.path.abspath(spec)))
+        return f"{parent}/{os.path.basename(spec)[:-4]}" if parent else os.path.basename(spec)[:-4]
+    return spec
