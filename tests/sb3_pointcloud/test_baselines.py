@@ -1,0 +1,90 @@
+"""Baselines against the env's own oracle, and their legality."""
+
+import numpy as np
+import pytest
+
+from envs.search_coverage import SearchCoverageEnv
+from sb3_pointcloud.baselines import GreedyOracle, Lookahead, make_baseline
+
+KW = {"sensor_resolution": (80, 48), "max_episode_steps": 40}
+
+
+def _state(env):
+    return (env.pose, env.map.counts.copy(), env.map.n_voxels, env._t)
+
+
+def test_greedy_picks_the_max_peek_among_legal_actions_and_changes_nothing():
+    env = SearchCoverageEnv(**KW)
+    obs, _ = env.reset(seed=0)
+    greedy = GreedyOracle(env)
+    for _ in range(40):
+        mask = env.action_masks()
+        peeks = {a: env.peek(a) for a in np.flatnonzero(mask)}
+        before = _state(env)
+        obs_before = obs.copy()
+        a, _ = greedy.predict(obs)
+        after = _state(env)
+        assert before[0] == after[0] and before[2:] == after[2:] and (before[1] == after[1]).all()
+        np.testing.assert_array_equal(env._observation(), obs_before)
+        assert mask[int(a)] and peeks[int(a)] == max(peeks.values())
+        assert int(a) == min(k for k, v in peeks.items() if v == max(peeks.values())), "ties go to the lowest index"
+        obs, r, term, trunc, _ = env.step(a)
+        assert r == peeks[int(a)]
+        if term or trunc:
+            break
+
+
+def test_lookahead_1_equals_greedy():
+    env = SearchCoverageEnv(**KW)
+    obs, _ = env.reset(seed=3)
+    greedy, look = GreedyOracle(env), Lookahead(env, 1)
+    for _ in range(30):
+        a, _ = greedy.predict(obs)
+        assert look.predict(obs)[0] == a
+        obs, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            break
+
+
+def test_peek_path_equals_stepping_the_path():
+    env = SearchCoverageEnv(**KW)
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        seq = [int(a) for a in rng.integers(0, 6, size=2)]
+        expected = env.peek_path(seq)
+        twin = SearchCoverageEnv(**KW)
+        twin.reset(seed=1, options={"pose": env.pose, "targets": env.layout.targets})
+        for p in env.trajectory[1:]:
+            twin.map.insert(*twin.view.scan(p))
+        total = 0.0
+        for a in seq:
+            _, r, term, _, _ = twin.step(a)
+            total += r
+            if term:
+                break
+        assert total == expected
+        env.step(int(rng.choice(np.flatnonzero(env.action_masks()))))
+
+
+@pytest.mark.parametrize("name", ["random", "frontier", "lawnmower", "lookahead-2", "greedy"])
+def test_baselines_never_choose_an_illegal_action(name):
+    env = SearchCoverageEnv(scene="clutter", **KW)
+    agent = make_baseline(name, env)
+    for ep in range(2):
+        obs, _ = env.reset(seed=ep)
+        agent.reset()
+        for _ in range(40 if name != "lookahead-2" else 10):
+            a, _ = agent.predict(obs)
+            assert env.action_masks()[int(a)]
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+
+
+def test_unknown_baseline_is_a_clear_error():
+    env = SearchCoverageEnv(**KW)
+    with pytest.raises(ValueError, match=r"unknown baseline 'gredy'"):
+        make_baseline("gredy", env)
+    with pytest.raises(ValueError, match="lookahead needs an integer"):
+        make_baseline("lookahead-x", env)

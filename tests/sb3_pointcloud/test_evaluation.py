@@ -1,0 +1,103 @@
+"""The evaluation protocol: determinism, file schemas, pictures."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from sb3_pointcloud.cli import main
+
+ENV_KW = ["sensor_resolution:(80,48)"]
+
+
+def _run(tmp_path, name, agents=("greedy", "random")):
+    out = tmp_path / name
+    main(["evaluate", "--agents", *agents, "--episodes", "3", "--steps", "12", "--out", str(out), "--no-progress",
+          "--env-kwargs", *ENV_KW])
+    return out
+
+
+def test_same_seeds_give_the_same_evaluation(tmp_path):
+    a, b = _run(tmp_path, "a"), _run(tmp_path, "b")
+    assert (a / "episodes.csv").read_text() == (b / "episodes.csv").read_text()
+    assert json.loads((a / "summary.json").read_text()) == json.loads((b / "summary.json").read_text())
+
+
+def test_csv_and_json_schema(tmp_path):
+    out = _run(tmp_path, "s")
+    with open(out / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["agent", "episode", "seed", "step", "points", "targets", "floor"]
+    assert len(rows) == 2 * 3 * 13
+    for r in rows:
+        assert int(r["points"]) == int(r["targets"]) + int(r["floor"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["meta"]["episodes"] == 3 and summary["meta"]["steps"] == 12
+    for name in ("greedy", "random"):
+        s = summary["agents"][name]
+        assert set(s) >= {"mean", "ci95_low", "ci95_high", "best", "worst", "final_points", "auc",
+                          "time_to_first_target", "collisions"}
+        assert len(s["mean"]) == 13 and len(s["best"]["points"]) == 13
+        assert all(lo <= m <= hi for lo, m, hi in zip(s["ci95_low"], s["mean"], s["ci95_high"]))
+        assert s["final_points"]["iqm_ci95"][0] <= s["final_points"]["iqm"] <= s["final_points"]["iqm_ci95"][1]
+        np.testing.assert_allclose(s["mean"][-1], s["final_points"]["mean"], atol=0.01)
+        assert s["worst"]["points"][-1] <= s["final_points"]["mean"] <= s["best"]["points"][-1]
+
+
+def test_comparison_plot_is_a_real_png(tmp_path):
+    out = _run(tmp_path, "p", agents=("greedy",))
+    img = Image.open(out / "comparison.png")
+    assert img.size == (770, 495)
+    assert len(np.unique(np.asarray(img.convert("RGB")).reshape(-1, 3), axis=0)) > 20
+
+
+def test_record_episode_writes_picture_gif_and_ply(tmp_path):
+    out = tmp_path / "ep"
+    main(["record-episode", "--agent", "greedy", "--steps", "8", "--out", str(out), "--env-kwargs", *ENV_KW])
+    img = Image.open(out / "trajectory.png")
+    assert img.size[0] > 600 and img.size[1] > 300
+    gif = Image.open(out / "episode.gif")
+    assert gif.n_frames == 9
+    o3d = pytest.importorskip("open3d")
+    cloud = o3d.io.read_point_cloud(str(out / "cloud.ply"))
+    assert len(cloud.points) > 10 and cloud.has_colors()
+
+
+def test_plot_training_reads_monitor_logs(tmp_path):
+    from stable_baselines3.common.monitor import Monitor
+
+    from envs.search_coverage import SearchCoverageEnv
+
+    for run in ("a", "b"):
+        env = Monitor(SearchCoverageEnv(sensor_resolution=(40, 24), max_episode_steps=5), str(tmp_path / run / "0"))
+        for ep in range(4):
+            env.reset(seed=ep)
+            done = False
+            while not done:
+                _, _, te, tr, _ = env.step(4)
+                done = te or tr
+        env.close()
+    main(["plot-training", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "t.png")])
+    assert Image.open(tmp_path / "t.png").size == (770, 495)
+    with pytest.raises(SystemExit, match="no \\*monitor.csv"):
+        main(["plot-training", str(tmp_path / "nothing")])
+
+
+def test_ema_matches_the_paper_formula():
+    from sb3_pointcloud.plots import ema
+
+    r = np.array([10.0, 0.0, 20.0])
+    x0 = 10.0
+    x1 = 0.99 * x0 + 0.01 * 10.0
+    x2 = 0.99 * x1 + 0.01 * 0.0
+    x3 = 0.99 * x2 + 0.01 * 20.0
+    np.testing.assert_allclose(ema(r, 0.99), [x1, x2, x3])
+
+
+def test_bad_cli_arguments():
+    with pytest.raises(SystemExit, match="episodes"):
+        main(["evaluate", "--agents", "greedy", "--episodes", "0"])
+    with pytest.raises(SystemExit, match="gredy"):
+        main(["evaluate", "--agents", "gredy", "--episodes", "1", "--steps", "2", "--env-kwargs", *ENV_KW])
