@@ -8,13 +8,12 @@ import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import DQN
 
-from ..buffers import PointCloudReplayBuffer
 from ..extractor import shared_neighbours
 from ..policies import DuelingDQNPolicy
-from .masked import MaskedMixin, WeightedTrainMixin, replay_setup
+from .masked import MaskedAlgorithm
 
 
-class MaskedDQN(MaskedMixin, WeightedTrainMixin, DQN):
+class MaskedDQN(MaskedAlgorithm, DQN):
     """DQN with collision-free exploration (see :mod:`.masked`).
 
     :param n_steps: n-step returns (3)
@@ -24,15 +23,7 @@ class MaskedDQN(MaskedMixin, WeightedTrainMixin, DQN):
     """
 
     policy_aliases: ClassVar[dict[str, Any]] = {**DQN.policy_aliases, "PointCloudPolicy": DuelingDQNPolicy}
-
-    def __init__(self, policy, env, *args, n_steps: int = 3, prioritized: bool = False, double_q: bool = True,
-                 replay_buffer_kwargs: dict | None = None, gamma: float = 0.99, **kwargs) -> None:
-        self.double_q = double_q
-        kwargs.pop("replay_buffer_class", None)
-        super().__init__(policy, env, *args, gamma=gamma, replay_buffer_class=PointCloudReplayBuffer,
-                         replay_buffer_kwargs=replay_setup(replay_buffer_kwargs, n_steps, gamma, prioritized),
-                         **kwargs)
-        self._init_masked()
+    default_double_q = True
 
     def _q_values(self, obs: th.Tensor) -> th.Tensor:
         return self.policy.q_net(obs)
@@ -45,6 +36,3 @@ class MaskedDQN(MaskedMixin, WeightedTrainMixin, DQN):
             target = data.rewards + (1 - data.dones) * data.discounts * next_q.gather(1, next_a)  # (B, 1)
         q = self.q_net(data.observations).gather(1, data.actions.long())  # (B, 1)
         return F.smooth_l1_loss(q, target, reduction="none").view(-1)
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_episode_stats"]

@@ -7,10 +7,9 @@ from typing import Any, ClassVar
 import torch as th
 from sb3_contrib import QRDQN
 
-from ..buffers import PointCloudReplayBuffer
 from ..extractor import shared_neighbours
 from ..policies import DuelingQRDQNPolicy
-from .masked import MaskedMixin, WeightedTrainMixin, replay_setup
+from .masked import MaskedAlgorithm
 
 
 def quantile_huber_per_sample(current: th.Tensor, target: th.Tensor, kappa: float = 1.0) -> th.Tensor:
@@ -34,7 +33,7 @@ def quantile_huber_per_sample(current: th.Tensor, target: th.Tensor, kappa: floa
     return loss.sum(dim=1).mean(dim=1)  # (B,)
 
 
-class MaskedQRDQN(MaskedMixin, WeightedTrainMixin, QRDQN):
+class MaskedQRDQN(MaskedAlgorithm, QRDQN):
     """QR-DQN with collision-free exploration (see :mod:`.masked`).
 
     :param n_steps: n-step returns (3)
@@ -44,15 +43,7 @@ class MaskedQRDQN(MaskedMixin, WeightedTrainMixin, QRDQN):
     """
 
     policy_aliases: ClassVar[dict[str, Any]] = {**QRDQN.policy_aliases, "PointCloudPolicy": DuelingQRDQNPolicy}
-
-    def __init__(self, policy, env, *args, n_steps: int = 3, prioritized: bool = False, double_q: bool = False,
-                 replay_buffer_kwargs: dict | None = None, gamma: float = 0.99, **kwargs) -> None:
-        self.double_q = double_q
-        kwargs.pop("replay_buffer_class", None)
-        super().__init__(policy, env, *args, gamma=gamma, replay_buffer_class=PointCloudReplayBuffer,
-                         replay_buffer_kwargs=replay_setup(replay_buffer_kwargs, n_steps, gamma, prioritized),
-                         **kwargs)
-        self._init_masked()
+    default_double_q = False
 
     def _q_values(self, obs: th.Tensor) -> th.Tensor:
         return self.policy.quantile_net(obs).mean(dim=1)  # (B, A)
@@ -68,6 +59,3 @@ class MaskedQRDQN(MaskedMixin, WeightedTrainMixin, QRDQN):
         current = self.quantile_net(data.observations)  # (B, N, A)
         current = current[th.arange(b), :, data.actions.view(-1).long()]  # (B, N)
         return quantile_huber_per_sample(current, target)
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_episode_stats"]

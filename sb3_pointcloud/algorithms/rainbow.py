@@ -15,10 +15,9 @@ from typing import Any, ClassVar
 import torch as th
 from stable_baselines3 import DQN
 
-from ..buffers import PointCloudReplayBuffer
 from ..extractor import shared_neighbours
 from ..policies import C51Policy
-from .masked import MaskedMixin, WeightedTrainMixin, replay_setup
+from .masked import MaskedAlgorithm
 
 
 def categorical_projection(next_probs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, discounts: th.Tensor,
@@ -47,7 +46,7 @@ def categorical_projection(next_probs: th.Tensor, rewards: th.Tensor, dones: th.
     return m
 
 
-class Rainbow(MaskedMixin, WeightedTrainMixin, DQN):
+class Rainbow(MaskedAlgorithm, DQN):
     """The paper's agent, with collision-free exploration (see :mod:`.masked`)."""
 
     policy_aliases: ClassVar[dict[str, Any]] = {**DQN.policy_aliases, "PointCloudPolicy": C51Policy}
@@ -56,20 +55,16 @@ class Rainbow(MaskedMixin, WeightedTrainMixin, DQN):
                  learning_starts: int = 15_000, batch_size: int = 32, gamma: float = 0.99, train_freq=1,
                  target_update_interval: int = 8_000, exploration_initial_eps: float = 1.0,
                  exploration_final_eps: float = 0.0, max_grad_norm: float = 10.0, n_steps: int = 3,
-                 prioritized: bool = True, double_q: bool = True, replay_buffer_kwargs: dict | None = None,
-                 policy_kwargs: dict | None = None, **kwargs) -> None:
-        self.double_q = double_q
+                 prioritized: bool = True, double_q: bool = True, policy_kwargs: dict | None = None,
+                 **kwargs) -> None:
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("optimizer_kwargs", {"eps": 1.5e-4})
-        kwargs.pop("replay_buffer_class", None)
         super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
                          learning_starts=learning_starts, batch_size=batch_size, gamma=gamma, train_freq=train_freq,
                          target_update_interval=target_update_interval,
                          exploration_initial_eps=exploration_initial_eps, exploration_final_eps=exploration_final_eps,
-                         max_grad_norm=max_grad_norm, replay_buffer_class=PointCloudReplayBuffer,
-                         replay_buffer_kwargs=replay_setup(replay_buffer_kwargs, n_steps, gamma, prioritized),
+                         max_grad_norm=max_grad_norm, n_steps=n_steps, prioritized=prioritized, double_q=double_q,
                          policy_kwargs=policy_kwargs, **kwargs)
-        self._init_masked()
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -94,6 +89,3 @@ class Rainbow(MaskedMixin, WeightedTrainMixin, DQN):
         logits = self.q_net.logits(data.observations).float()  # (B, A, Z)
         log_p = logits[th.arange(b), data.actions.view(-1).long()].log_softmax(-1)  # (B, Z)
         return -(m * log_p).sum(-1)  # (B,) cross-entropy, also the PER priority
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_episode_stats"]
