@@ -187,6 +187,7 @@ class SearchCoverageEnv(gym.Env):
         self._scan_seed = 0
         self._first_target_step = -1
         self._last_export: tuple[np.ndarray, np.ndarray, int] | None = None
+        self._peek_memo: dict[tuple[int, int, int], np.ndarray] = {}
         self.trajectory: list[tuple[int, int, int]] = []
 
     # ----------------------------------------------------------------------------- API
@@ -243,8 +244,16 @@ class SearchCoverageEnv(gym.Env):
         pose = self._next_pose(a)
         if pose is None:
             return float(self.config.reward.collision_reward)
-        keys, _ = self.view.scan(pose, self._scan_rng())
-        return self._reward(self.map.class_counts(self.map.new_keys(keys)))
+        return self._reward(self.map.class_counts(self.map.new_keys(self._peek_scan(pose))))
+
+    def _peek_scan(self, pose) -> np.ndarray:
+        # Until the next step changes the map (or the scan seed), a pose's scan is the same:
+        # memoised, so look-ahead over many paths scans each pose once.
+        keys = self._peek_memo.get(pose)
+        if keys is None:
+            keys, _ = self.view.scan(pose, self._scan_rng())
+            self._peek_memo[pose] = keys
+        return keys
 
     def peek_path(self, actions) -> float:
         """The total reward that ``step``-ing through ``actions`` would return, changing nothing.
@@ -264,8 +273,7 @@ class SearchCoverageEnv(gym.Env):
                     total += float(self.config.reward.collision_reward)
                     break
                 self._pose = pose
-                keys, _ = self.view.scan(pose, self._scan_rng())
-                new = self.map.new_keys(keys)
+                new = self.map.new_keys(self._peek_scan(pose))
                 new = new[~np.isin(new, np.fromiter(seen, np.int64, len(seen)))] if seen else new
                 seen.update(new.tolist())
                 total += self._reward(self.map.class_counts(new))
@@ -323,6 +331,7 @@ class SearchCoverageEnv(gym.Env):
     def _scan_into_map(self, pose) -> np.ndarray:
         keys, reps = self.view.scan(pose, self._scan_rng())
         self._scan_seed = int(self.np_random.integers(2**63))
+        self._peek_memo = {}
         self._last_export = None
         return self.map.insert(keys, reps)
 
