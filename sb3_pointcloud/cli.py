@@ -1,8 +1,11 @@
 """``python -m sb3_pointcloud <command>`` (console script ``sb3-pointcloud``).
 
-Commands here: ``evaluate`` (the paper's protocol), ``plot-training`` (learning curves from
-monitor logs) and ``record-episode`` (trajectory figure, GIF, PLY). Training through rl_zoo3
-comes with the zoo issue.
+- ``train``, ``enjoy``, ``record-video``: rl_zoo3's own commands, with our algorithms
+  (``masked_dqn``, ``masked_qrdqn``, ``rainbow``) and samplers registered, and our
+  ``zoo_configs/<algo>.yml`` as the default ``--conf-file``. Every zoo flag passes through.
+  Ours on top: ``--preset NAME`` (e.g. ``paper``, ``paper-arch``) and ``--arch STRING``.
+- ``evaluate`` (the paper's protocol), ``plot-training`` (learning curves from monitor logs)
+  and ``record-episode`` (trajectory figure, GIF, PLY).
 """
 
 from __future__ import annotations
@@ -114,7 +117,10 @@ def cmd_record_episode(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sb3-pointcloud", description="Point-cloud RL for active search and coverage")
+    p = argparse.ArgumentParser(
+        prog="sb3-pointcloud", description="Point-cloud RL for active search and coverage",
+        epilog="train, enjoy and record-video are rl_zoo3's commands: sb3-pointcloud train --help lists their flags",
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
     e = sub.add_parser("evaluate", help="the paper's protocol: N episodes x T steps per agent")
@@ -145,7 +151,75 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+ZOO_COMMANDS = ("train", "enjoy", "record-video")
+
+
+def _pop_option(argv: list[str], name: str) -> str | None:
+    if name in argv:
+        i = argv.index(name)
+        if i + 1 >= len(argv):
+            raise SystemExit(f"{name} needs a value")
+        value = argv[i + 1]
+        del argv[i : i + 2]
+        return value
+    return None
+
+
+def _option(argv: list[str], *names: str, default: str | None = None) -> str | None:
+    for name in names:
+        if name in argv and argv.index(name) + 1 < len(argv):
+            return argv[argv.index(name) + 1]
+    return default
+
+
+def run_zoo(command: str, argv: list[str]) -> int:
+    """Delegate to rl_zoo3's own train / enjoy / record_video with our registrations."""
+    import envs  # noqa: F401  (registers the env ids in this process)
+
+    from . import zoo
+
+    zoo.register()
+    argv = list(argv)
+    algo = _option(argv, "--algo", default="rainbow")
+    if "--algo" not in argv:
+        argv = ["--algo", algo, *argv]
+    if command == "train":
+        preset, arch = _pop_option(argv, "--preset"), _pop_option(argv, "--arch")
+        if "--conf-file" not in argv and "-conf" not in argv and algo in zoo.ZOO_ALGOS:
+            env_id = _option(argv, "--env", default="CartPole-v1")
+            try:
+                conf = (zoo.preset_config(algo, env_id, preset, arch, os.path.join("logs", ".configs"))
+                        if preset or arch else zoo.config_path(algo))
+            except ValueError as err:
+                raise SystemExit(str(err)) from None
+            argv += ["--conf-file", conf]
+        elif preset or arch:
+            raise SystemExit("--preset / --arch apply to our shipped configs; drop --conf-file to use them")
+        from rl_zoo3.train import train as zoo_train
+
+        sys.argv = ["sb3-pointcloud train", *argv]
+        zoo_train()
+        return 0
+    from rl_zoo3.utils import ALGOS
+
+    ALGOS.update(zoo.inference_classes())  # load with buffer_size=1
+    if command == "enjoy":
+        from rl_zoo3.enjoy import enjoy
+
+        sys.argv = ["sb3-pointcloud enjoy", *argv]
+        enjoy()
+    else:
+        from rl_zoo3.record_video import record_video
+
+        sys.argv = ["sb3-pointcloud record-video", *argv]
+        record_video()
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ZOO_COMMANDS:
+        return run_zoo(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
     for name in ("episodes", "steps"):
         if getattr(args, name, 1) is not None and getattr(args, name, 1) < 1:

@@ -1,0 +1,123 @@
+"""rl_zoo3 integration: our algorithms and Optuna samplers in the zoo's registries, our configs.
+
+``register()`` adds ``masked_dqn``, ``masked_qrdqn`` and ``rainbow`` to ``rl_zoo3``'s ``ALGOS``
+and their samplers to ``HYPERPARAMS_SAMPLER`` (both plain dicts, filled in place), so the
+zoo's own ``train`` / ``enjoy`` / ``record_video`` run them unchanged.
+"""
+
+from __future__ import annotations
+
+import os
+from importlib import resources
+from typing import Any
+
+import yaml
+
+from .algorithms import MaskedDQN, MaskedQRDQN, Rainbow
+from .arch import PAPER_ARCHS, ArchSpec
+from .extractor import CPU_PRESET
+
+ZOO_ALGOS = {"masked_dqn": MaskedDQN, "masked_qrdqn": MaskedQRDQN, "rainbow": Rainbow}
+SAMPLER_ARCHS = ("Cs16h2", "Cs32h4", "Cs64h4", "Cs32s16h4")
+
+
+def config_path(algo: str) -> str:
+    """The shipped ``zoo_configs/<algo>.yml`` (inside the package, so wheels carry it)."""
+    if algo not in ZOO_ALGOS:
+        raise ValueError(f"no shipped config for algo {algo!r}; ours are {sorted(ZOO_ALGOS)}")
+    return str(resources.files("sb3_pointcloud") / "zoo_configs" / f"{algo}.yml")
+
+
+def _sample_common(trial, kind: str) -> dict[str, Any]:
+    gamma = 1.0 - trial.suggest_float("one_minus_gamma", 1e-3, 0.05, log=True)
+    arch = trial.suggest_categorical("arch", list(SAMPLER_ARCHS))
+    n_blocks = len(ArchSpec.parse(arch).blocks)
+    extractor = {**CPU_PRESET, "arch": arch, "block_dims": tuple(CPU_PRESET["block_dims"][-1:] * n_blocks)}
+    policy_kwargs: dict[str, Any] = {"net_arch": [256], "features_extractor_kwargs": extractor}
+    if kind == "qrdqn":
+        policy_kwargs["n_quantiles"] = trial.suggest_int("n_quantiles", 8, 64, log=True)
+    if kind == "rainbow":
+        policy_kwargs.update(n_atoms=trial.suggest_categorical("n_atoms", [21, 51, 101]), v_min=0.0, v_max=415.0,
+                             optimizer_kwargs={"eps": 1.5e-4})
+    trial.set_user_attr("gamma", gamma)
+    return {
+        "gamma": gamma,
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 1e-3, log=True),
+        "n_steps": trial.suggest_int("n_steps", 1, 5),
+        "batch_size": 2 ** trial.suggest_int("batch_size_pow", 4, 7),
+        "target_update_interval": trial.suggest_int("target_update_interval", 100, 10_000, log=True),
+        "exploration_fraction": trial.suggest_float("exploration_fraction", 0.05, 0.6),
+        # The zoo's own samplers replace the whole policy_kwargs; ours carry the extractor too.
+        "policy_kwargs": policy_kwargs,
+    }
+
+
+def sample_masked_dqn_params(trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    return _sample_common(trial, "dqn")
+
+
+def sample_masked_qrdqn_params(trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    return _sample_common(trial, "qrdqn")
+
+
+def sample_rainbow_params(trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    return _sample_common(trial, "rainbow")
+
+
+def register() -> None:
+    """Idempotent: fill rl_zoo3's ALGOS and HYPERPARAMS_SAMPLER with ours."""
+    from rl_zoo3 import hyperparams_opt
+    from rl_zoo3.utils import ALGOS
+
+    ALGOS.update(ZOO_ALGOS)
+    hyperparams_opt.HYPERPARAMS_SAMPLER.update(
+        {"masked_dqn": sample_masked_dqn_params, "masked_qrdqn": sample_masked_qrdqn_params,
+         "rainbow": sample_rainbow_params}
+    )
+
+
+def preset_config(algo: str, env_id: str, preset: str | None, arch: str | None, out_dir: str) -> str:
+    """A config file for the zoo: ``preset`` (e.g. ``paper``) and ``arch`` applied to ``env_id``.
+
+    The zoo looks up hyperparameters by env id, so a preset's section is written under it.
+    """
+    with open(config_path(algo)) as f:
+        configs = yaml.safe_load(f)
+    key = f"{preset}-{env_id}" if preset else env_id
+    if key not in configs:
+        options = sorted({k.rsplit("-" + env_id, 1)[0] for k in configs if k.endswith(env_id) and k != env_id})
+        raise ValueError(f"no preset {preset!r} for {env_id!r} in {config_path(algo)}; presets: {options or 'none'}")
+    section = dict(configs[key])
+    if arch:
+        spec = ArchSpec.parse(arch)
+        pk = eval(section.get("policy_kwargs", "dict()"), {"dict": dict})  # noqa: S307 - our own YAML
+        pk.setdefault("features_extractor_kwargs", {})["arch"] = str(spec)
+        section["policy_kwargs"] = repr(pk)
+    os.makedirs(out_dir, exist_ok=True)
+    path = os.path.join(out_dir, f"{algo}-{key}{'-' + arch if arch else ''}.yml")
+    with open(path, "w") as f:
+        yaml.safe_dump({env_id: section}, f, sort_keys=False)
+    return path
+
+
+def _small_buffer_load(cls: type) -> type:
+    class Inference(cls):
+        @classmethod
+        def load(klass, *args, **kwargs):
+            kwargs.setdefault("buffer_size", 1)
+            return super().load(*args, **kwargs)
+
+    Inference.__name__, Inference.__qualname__ = cls.__name__, cls.__qualname__
+    return Inference
+
+
+def inference_classes() -> dict[str, type]:
+    """Our algorithms with ``load`` defaulting to ``buffer_size=1``.
+
+    ``rl_zoo3.enjoy`` / ``record_video`` pass ``buffer_size=1`` only to their own hard-coded
+    off-policy list, so without this a loaded model would allocate its whole replay buffer.
+    """
+    return {name: _small_buffer_load(cls) for name, cls in ZOO_ALGOS.items()}
+
+
+__all__ = ["register", "config_path", "preset_config", "ZOO_ALGOS", "PAPER_ARCHS"]

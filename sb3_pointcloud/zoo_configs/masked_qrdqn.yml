@@ -1,0 +1,22 @@
+# MaskedQRDQN for rl_zoo3 (QR-DQN, dueling quantile head, collision-free exploration).
+SearchCoverage-v0: &cpu
+  policy: 'PointCloudPolicy'
+  n_timesteps: !!float 1e5
+  env_wrapper:
+    - sb3_pointcloud.wrappers.CollisionFreeWrapper:
+        on_illegal: collide
+  learning_rate: !!float 1e-4
+  buffer_size: 100000
+  learning_starts: 5000
+  batch_size: 32
+  gamma: 0.99
+  train_freq: 4
+  gradient_steps: 1
+  target_update_interval: 2000
+  exploration_fraction: 0.5
+  exploration_final_eps: 0.01
+  n_steps: 3
+  policy_kwargs: "dict(n_quantiles=50, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64))"
+
+SearchCoverage-Clutter-v0: *cpu
+SearchCoverage-MultiRoom-v0: *cpu

@@ -1,0 +1,64 @@
+# Rainbow (the paper's agent) for rl_zoo3: `python -m sb3_pointcloud train --algo rainbow --env ...`
+# Keys are env ids. `policy` must be a string (the zoo reads YAML with safe_load); string
+# policy_kwargs are eval'd by the zoo. Numbers use !!float as in rl-baselines3-zoo.
+
+# CPU preset: the extractor's CPU_PRESET (about 20 learner updates/s on 2 cores, see the
+# README), the paper's exploration and Rainbow settings scaled to a CPU budget.
+SearchCoverage-v0: &cpu
+  policy: 'PointCloudPolicy'
+  n_timesteps: !!float 1e5
+  env_wrapper:
+    - sb3_pointcloud.wrappers.CollisionFreeWrapper:
+        on_illegal: collide  # the zoo's EvalCallback predicts without masks
+  learning_rate: !!float 6.25e-5
+  buffer_size: 100000
+  learning_starts: 5000
+  batch_size: 32
+  gamma: 0.99
+  train_freq: 4
+  gradient_steps: 1
+  target_update_interval: 2000
+  exploration_fraction: 0.5
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.0
+  n_steps: 3
+  prioritized: true
+  replay_buffer_kwargs: "dict(alpha=0.5, beta=0.4, beta_final=1.0)"
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64), optimizer_kwargs=dict(eps=1.5e-4))"
+
+SearchCoverage-Clutter-v0: *cpu
+
+SearchCoverage-MultiRoom-v0:
+  <<: *cpu
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64), optimizer_kwargs=dict(eps=1.5e-4))"
+
+# The paper's baseline-study preset: 20,000 episodes x 65 steps, epsilon 1 -> 0 over 200k
+# steps (0.1538 of 1.3M), learning from step 15k, C51 on [0, 415], Cs256s128h8 with K = 32,
+# Hessel et al.'s other settings. Select it with `--env SearchCoverage-v0 --conf-file` pointing
+# at a copy keyed by the env id, or take its values with -params.
+paper-SearchCoverage-v0: &paper
+  policy: 'PointCloudPolicy'
+  n_timesteps: !!float 1.3e6
+  env_wrapper:
+    - sb3_pointcloud.wrappers.CollisionFreeWrapper:
+        on_illegal: collide
+  learning_rate: !!float 6.25e-5
+  buffer_size: 1000000
+  learning_starts: 15000
+  batch_size: 32
+  gamma: 0.99
+  train_freq: 1
+  target_update_interval: 8000
+  exploration_fraction: 0.1538
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.0
+  n_steps: 3
+  prioritized: true
+  replay_buffer_kwargs: "dict(alpha=0.5, beta=0.4, beta_final=1.0)"
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[512], features_extractor_kwargs=dict(arch='Cs256s128h8', k=32), optimizer_kwargs=dict(eps=1.5e-4))"
+
+# The architecture study: 5,000 episodes x 65 steps (325k steps), epsilon over 200k steps.
+paper-arch-SearchCoverage-v0:
+  <<: *paper
+  n_timesteps: !!float 3.25e5
+  exploration_fraction: 0.6154
