@@ -5,6 +5,9 @@ SearchCoverage-v0: &cpu
   env_wrapper:
     - sb3_pointcloud.wrappers.CollisionFreeWrapper:
         on_illegal: collide
+  callback:  # model + replay buffer, atomically, for -i after a kill
+    - sb3_pointcloud.callbacks.ResumableCheckpoint:
+        save_freq: 10000
   learning_rate: !!float 1e-4
   buffer_size: 100000
   learning_starts: 5000

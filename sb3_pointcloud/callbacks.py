@@ -1,0 +1,72 @@
+"""ResumableCheckpoint: the model and its replay buffer, saved together and atomically.
+
+The zoo's ``--save-freq`` saves models only, and its ``-i`` looks for ``replay_buffer.pkl``
+beside the model. This callback writes ``<log dir>/checkpoint/<name>.zip`` and
+``<log dir>/checkpoint/replay_buffer.pkl`` every ``save_freq`` steps, each through a
+temporary file and a rename, so a run killed at any moment leaves a complete checkpoint. It
+saves at the start of the rollout after ``save_freq`` steps, when the model's step count and
+its replay buffer agree:
+
+    python -m sb3_pointcloud train ... -i logs/rainbow/SearchCoverage-v0_1/checkpoint/SearchCoverage-v0.zip
+"""
+
+from __future__ import annotations
+
+import os
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+
+class ResumableCheckpoint(BaseCallback):
+    """:param save_freq: env steps between checkpoints (per env: divided by n_envs)
+    :param name: the model file's stem (the zoo's ``-i`` wants ``<dir>/<name>.zip``)
+    :param save_path: where to write; default: ``checkpoint/`` in the run's folder (where the
+        Monitor writes), else in the logger's folder
+    """
+
+    def __init__(self, save_freq: int, name: str = "model", save_path: str | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if save_freq < 1:
+            raise ValueError(f"save_freq must be >= 1, got {save_freq}")
+        self.save_freq, self.name, self.save_path = save_freq, name, save_path
+
+    def _folder(self) -> str:
+        if self.save_path:
+            return self.save_path
+        # The zoo's Monitor writes <run folder>/0.monitor.csv: put the checkpoint beside it.
+        try:
+            writer = self.training_env.get_attr("results_writer")[0]
+            log_dir = os.path.dirname(writer.file_handler.name)
+        except (AttributeError, IndexError):
+            log_dir = self.model.logger.get_dir() or "."
+        return os.path.join(log_dir, "checkpoint")
+
+    def _init_callback(self) -> None:
+        self._due = False
+
+    def _on_step(self) -> bool:
+        if self.n_calls % max(self.save_freq // self.training_env.num_envs, 1) == 0:
+            self._due = True
+        return True
+
+    def _on_rollout_start(self) -> None:
+        # Here every step taken is also in the replay buffer (during _on_step the current
+        # transition is not stored yet), so model and buffer agree.
+        if self._due:
+            self._due = False
+            self.save()
+
+    def save(self) -> str:
+        folder = self._folder()
+        os.makedirs(folder, exist_ok=True)
+        model_path = os.path.join(folder, f"{self.name}.zip")
+        tmp = os.path.join(folder, f".tmp-{self.name}.zip")
+        self.model.save(tmp)
+        os.replace(tmp, model_path)
+        if getattr(self.model, "replay_buffer", None) is not None:
+            tmp_rb = os.path.join(folder, ".tmp-replay_buffer.pkl")
+            self.model.save_replay_buffer(tmp_rb)
+            os.replace(tmp_rb, os.path.join(folder, "replay_buffer.pkl"))
+        if self.verbose:
+            print(f"checkpoint at {self.num_timesteps} steps: {model_path}")
+        return model_path

@@ -1,0 +1,112 @@
+"""rl_zoo3 integration: subprocess runs of train, enjoy, optimize and resume on a tiny env."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from sb3_pointcloud import zoo
+
+TINY = ["--env", "SearchCoverage-v0", "--env-kwargs", "sensor_resolution:(40,24)", "max_points:192",
+        "max_episode_steps:20"]
+def _cli(args, cwd, timeout=600):
+    out = subprocess.run([sys.executable, "-m", "sb3_pointcloud", *args], cwd=cwd, capture_output=True, text=True,
+                         timeout=timeout)
+    assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
+    return out
+
+
+def _small_params(algo):
+    extra = {"masked_qrdqn": "n_quantiles=5, ", "rainbow": "n_atoms=11, "}.get(algo, "")
+    return ["-params", "learning_starts:50", "buffer_size:2000", "batch_size:16",
+            f"policy_kwargs:dict({extra}net_arch=[32], features_extractor_kwargs=dict(arch='Cs16h2', k=8, "
+            f"embed_dim=16, block_dims=(32,), attn_dim=32))"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["masked_dqn", "masked_qrdqn", "rainbow"])
+def test_zoo_train_then_enjoy(algo, tmp_path):
+    _cli(["train", "--algo", algo, *TINY, "-n", "200", "--eval-freq", "100", "--eval-episodes", "1",
+          "--save-freq", "100", "-f", "logs", "--seed", "1", *_small_params(algo)], tmp_path)
+    run = tmp_path / "logs" / algo / "SearchCoverage-v0_1"
+    assert (run / "SearchCoverage-v0.zip").exists() and (run / "rl_model_200_steps.zip").exists()
+    assert (run / "0.monitor.csv").exists()
+    # The zoo dumps its config as an OrderedDict, which only the unsafe loader reads.
+    config = yaml.load((run / "SearchCoverage-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert dict(config)["policy"] == "PointCloudPolicy"
+    _cli(["enjoy", "--algo", algo, *TINY, "-f", "logs", "--exp-id", "1", "-n", "30", "--no-render"], tmp_path)
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_from_its_checkpoint_and_replay_buffer(tmp_path):
+    import pickle
+    import signal
+    import time
+
+    ckpt = "[{'sb3_pointcloud.callbacks.ResumableCheckpoint': {'save_freq': 120}}]"
+    args = ["train", "--algo", "masked_dqn", *TINY, "-f", "logs", "--eval-freq", "-1", *_small_params("masked_dqn"),
+            f"callback:{ckpt}"]
+    proc = subprocess.Popen([sys.executable, "-m", "sb3_pointcloud", *args, "-n", "100000", "--seed", "2"],
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    folder = tmp_path / "logs" / "masked_dqn" / "SearchCoverage-v0_1" / "checkpoint"
+    deadline = time.time() + 300
+    while not (folder / "replay_buffer.pkl").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.5)
+    time.sleep(3)  # let it train on past the checkpoint, then kill it without warning
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    with open(folder / "replay_buffer.pkl", "rb") as f:
+        saved = pickle.load(f).size()
+    from sb3_pointcloud import MaskedDQN
+
+    steps = MaskedDQN.load(folder / "model.zip", buffer_size=1).num_timesteps
+    assert saved >= 120 and saved == steps, "a complete, consistent checkpoint survives the kill"
+    _cli([*args, "-n", "60", "-i", str(folder / "model.zip"), "--save-replay-buffer", "--seed", "3"], tmp_path)
+    with open(tmp_path / "logs" / "masked_dqn" / "SearchCoverage-v0_2" / "replay_buffer.pkl", "rb") as f:
+        resumed = pickle.load(f).size()
+    assert resumed == saved + 60, "the resumed run kept the checkpoint's transitions and added its own"
+
+
+@pytest.mark.slow
+def test_two_trial_optimize_on_a_journal_storage(tmp_path):
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    _cli(["train", "--algo", "rainbow", *TINY, "-n", "120", "-optimize", "--n-trials", "2", "--n-jobs", "1",
+          "--sampler", "random", "--pruner", "none", "--storage", str(tmp_path / "study.log"), "--study-name", "s",
+          "--eval-episodes", "1", "--n-evaluations", "1", "-params", "learning_starts:40", "buffer_size:1000"],
+         tmp_path)
+    study = optuna.load_study(study_name="s", storage=JournalStorage(JournalFileBackend(str(tmp_path / "study.log"))))
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(done) == 2
+    assert {"learning_rate", "n_steps", "arch", "n_atoms", "target_update_interval"} <= set(done[0].params)
+
+
+def test_shipped_configs_and_presets(tmp_path):
+    for algo in zoo.ZOO_ALGOS:
+        path = zoo.config_path(algo)
+        assert os.path.exists(path)
+        configs = yaml.safe_load(open(path))
+        for env_id in ("SearchCoverage-v0", "SearchCoverage-Clutter-v0", "SearchCoverage-MultiRoom-v0"):
+            assert isinstance(configs[env_id]["policy"], str)
+    path = zoo.preset_config("rainbow", "SearchCoverage-v0", "paper", "Ss0s0h8", str(tmp_path))
+    section = yaml.safe_load(open(path))["SearchCoverage-v0"]
+    pk = eval(section["policy_kwargs"])  # noqa: S307 - the zoo evals it the same way
+    assert pk["features_extractor_kwargs"]["arch"] == "Ss0s0h8" and pk["v_max"] == 415.0
+    assert section["exploration_fraction"] * section["n_timesteps"] == pytest.approx(2e5, rel=1e-3)
+    assert section["learning_starts"] == 15000
+    with pytest.raises(ValueError, match="no preset 'fast'"):
+        zoo.preset_config("rainbow", "SearchCoverage-v0", "fast", None, str(tmp_path))
+
+
+def test_register_is_idempotent_and_fills_the_zoo():
+    from rl_zoo3 import hyperparams_opt
+    from rl_zoo3.utils import ALGOS
+
+    zoo.register()
+    zoo.register()
+    assert ALGOS["rainbow"] is zoo.ZOO_ALGOS["rainbow"]
+    assert "masked_qrdqn" in hyperparams_opt.HYPERPARAMS_SAMPLER
