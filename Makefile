@@ -4,7 +4,11 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup test bench clean
+.PHONY: setup test bench train clean
+
+ALGO  ?= masked_dqn
+STEPS ?= 100000
+RUNS  := logs/main/$(ALGO)
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +28,16 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/env_step.py
+	$(PY) benchmarks/learner_update.py
+	$(PY) benchmarks/replay_memory.py
+
+# The main job: train the CPU preset (progress bar, periodic evaluation, checkpoints), then the
+# paper's protocol against the baselines. `make train ALGO=rainbow STEPS=200000` to change it.
+train: $(STAMP)
+	$(PY) -m sb3_pointcloud train --algo $(ALGO) --env SearchCoverage-v0 -n $(STEPS) -f logs/main \
+		--progress --eval-freq 10000 --eval-episodes 10 --save-freq 50000 --seed 0
+	$(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100 --out results/main \
+		--agents greedy random frontier lawnmower "$$(ls -dv $(RUNS)/SearchCoverage-v0_* | tail -1)/best_model.zip"
 
 clean:
 	rm -rf $(VENV) build *.egg-info
