@@ -95,6 +95,7 @@ class SearchCoverageEnv(gym.Env):
     ## Episode End
     - Termination: an illegal move (the pose does not change).
     - Truncation: after ``max_episode_steps`` steps (65 for training, the paper's episodes).
+      ``gym.make(id, max_episode_steps=100)`` sets it too.
 
     ## Registered Configurations
     - ``SearchCoverage-v0``: the paper's 13 x 13 room with 2 targets.
@@ -228,7 +229,7 @@ class SearchCoverageEnv(gym.Env):
             terminated = False
             if self._first_target_step < 0 and self.map.counts[TARGET] > 0:
                 self._first_target_step = self._t
-        truncated = not terminated and self._t >= self.config.max_episode_steps
+        truncated = not terminated and self._t >= self.max_episode_steps
         self._done = terminated or truncated
         return self._observation(), reward, terminated, truncated, self._info(collided=collided)
 
@@ -285,6 +286,13 @@ class SearchCoverageEnv(gym.Env):
     def pose(self) -> tuple[int, int, int]:
         """The agent's cell and heading (0..3, quarter turns counter-clockwise from +x)."""
         return self._pose
+
+    @property
+    def max_episode_steps(self) -> int:
+        """The episode length. ``gym.make(id, max_episode_steps=N)`` keeps N for its own
+        TimeLimit and never passes it to the constructor, so the env adopts its spec's value."""
+        spec_limit = self.spec.max_episode_steps if self.spec is not None else None
+        return int(spec_limit) if spec_limit else self.config.max_episode_steps
 
     @property
     def grid_shape(self) -> tuple[int, int]:

@@ -201,3 +201,12 @@ def test_counts_are_voxel_counts_of_classes():
     pts, cls, _ = env.map.export(env.map.n_voxels)
     assert (cls == FLOOR).sum() == info["floor_found"] and (cls == TARGET).sum() == info["targets_found"]
     assert env.observation_space.shape == (513, N_CHANNELS)
+
+
+def test_gym_make_max_episode_steps_reaches_the_env():
+    """Regression: gym.make keeps max_episode_steps for its TimeLimit, so episodes were cut at 65."""
+    env = gym.make("SearchCoverage-v0", max_episode_steps=70, **SMALL)
+    env.reset(seed=0)
+    for t in range(70):
+        _, _, term, trunc, _ = env.step(4)
+        assert trunc == (t == 69) and not term
