@@ -8,6 +8,9 @@ from gymnasium.envs.registration import register, registry
 
 from .config import CLASS_NAMES, FLOOR, OBSTACLE, TARGET, WALL
 
+# The episode length is gymnasium's TimeLimit (so gym.make(id, max_episode_steps=N) works);
+# the env's own limit is off for the registered ids.
+MAX_EPISODE_STEPS = 65
 ENV_IDS = {
     "SearchCoverage-v0": {},
     "SearchCoverage-MultiRoom-v0": {"scene": "multi_room", "n_targets": 3, "max_points": 1024},
@@ -19,7 +22,12 @@ def register_envs() -> None:
     for env_id, kwargs in ENV_IDS.items():
         if env_id in registry:
             continue
-        register(id=env_id, entry_point="envs.search_coverage:SearchCoverageEnv", kwargs=dict(kwargs))
+        register(
+            id=env_id,
+            entry_point="envs.search_coverage:SearchCoverageEnv",
+            max_episode_steps=MAX_EPISODE_STEPS,
+            kwargs={"max_episode_steps": None, **kwargs},
+        )
 
 
 register_envs()

@@ -161,7 +161,8 @@ class EnvConfig:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     map: MapConfig = field(default_factory=MapConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
-    max_episode_steps: int = 65
+    max_episode_steps: int | None = 65  # None: no limit of its own (a TimeLimit wrapper decides)
 
     def __post_init__(self) -> None:
-        _int_at_least("max_episode_steps", self.max_episode_steps, 1)
+        if self.max_episode_steps is not None:
+            _int_at_least("max_episode_steps", self.max_episode_steps, 1)

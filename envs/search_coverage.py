@@ -95,7 +95,9 @@ class SearchCoverageEnv(gym.Env):
     ## Episode End
     - Termination: an illegal move (the pose does not change).
     - Truncation: after ``max_episode_steps`` steps (65 for training, the paper's episodes).
-      ``gym.make(id, max_episode_steps=100)`` sets it too.
+      The registered ids leave the limit to gymnasium's TimeLimit (65 by default), because
+      ``gym.make(id, max_episode_steps=100)`` keeps that argument for the wrapper and never
+      passes it to the env; a directly built env truncates itself (``None``: never).
 
     ## Registered Configurations
     - ``SearchCoverage-v0``: the paper's 13 x 13 room with 2 targets.
@@ -130,7 +132,7 @@ class SearchCoverageEnv(gym.Env):
         background_voxel: float = 0.88,
         target_voxel: float = 0.22,
         max_points: int = 512,
-        max_episode_steps: int = 65,
+        max_episode_steps: int | None = 65,
         collision_reward: float = 0.0,
         render_mode: str | None = None,
     ) -> None:
@@ -229,7 +231,8 @@ class SearchCoverageEnv(gym.Env):
             terminated = False
             if self._first_target_step < 0 and self.map.counts[TARGET] > 0:
                 self._first_target_step = self._t
-        truncated = not terminated and self._t >= self.max_episode_steps
+        limit = self.config.max_episode_steps
+        truncated = not terminated and limit is not None and self._t >= limit
         self._done = terminated or truncated
         return self._observation(), reward, terminated, truncated, self._info(collided=collided)
 
@@ -286,13 +289,6 @@ class SearchCoverageEnv(gym.Env):
     def pose(self) -> tuple[int, int, int]:
         """The agent's cell and heading (0..3, quarter turns counter-clockwise from +x)."""
         return self._pose
-
-    @property
-    def max_episode_steps(self) -> int:
-        """The episode length. ``gym.make(id, max_episode_steps=N)`` keeps N for its own
-        TimeLimit and never passes it to the constructor, so the env adopts its spec's value."""
-        spec_limit = self.spec.max_episode_steps if self.spec is not None else None
-        return int(spec_limit) if spec_limit else self.config.max_episode_steps
 
     @property
     def grid_shape(self) -> tuple[int, int]:
