@@ -110,3 +110,58 @@ def test_register_is_idempotent_and_fills_the_zoo():
     zoo.register()
     assert ALGOS["rainbow"] is zoo.ZOO_ALGOS["rainbow"]
     assert "masked_qrdqn" in hyperparams_opt.HYPERPARAMS_SAMPLER
+
+
+def _optimize_args(storage, n_trials):
+    return ["train", "--algo", "masked_dqn", *TINY, "-n", "120", "-optimize", "--n-trials", str(n_trials),
+            "--n-jobs", "1", "--sampler", "random", "--pruner", "none", "--storage", str(storage),
+            "--study-name", "shared", "--eval-episodes", "1", "--n-evaluations", "1", "-params",
+            "learning_starts:40", "buffer_size:1000", "--no-optim-plots"]
+
+
+def _study(storage):
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    return optuna.load_study(study_name="shared", storage=JournalStorage(JournalFileBackend(str(storage))))
+
+
+def _complete(study):
+    import optuna
+
+    return [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+
+
+@pytest.mark.slow
+def test_two_workers_share_one_study(tmp_path):
+    storage = tmp_path / "study.log"
+    procs = [subprocess.Popen([sys.executable, "-m", "sb3_pointcloud", *_optimize_args(storage, 2), "--seed", str(i)],
+                              cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             for i in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=900)
+        assert p.returncode == 0, err[-3000:]
+    assert len(_complete(_study(storage))) == 4
+
+
+@pytest.mark.slow
+def test_killing_a_worker_mid_trial_loses_no_completed_trial(tmp_path):
+    import signal
+    import time
+
+    storage = tmp_path / "study.log"
+    proc = subprocess.Popen([sys.executable, "-m", "sb3_pointcloud", *_optimize_args(storage, 50)], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while time.time() < deadline:
+        if storage.exists() and len(_complete(_study(storage))) >= 1:
+            break
+        time.sleep(1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = {t.number for t in _complete(_study(storage))}
+    assert done, "the worker completed a trial before the kill"
+    _cli(_optimize_args(storage, 1), tmp_path)  # the study stays usable
+    after = {t.number for t in _complete(_study(storage))}
+    assert done < after
