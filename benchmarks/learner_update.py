@@ -26,6 +26,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from naive_pct import NaivePCT  # noqa: E402
 
 from envs.search_coverage import SearchCoverageEnv  # noqa: E402
+from sb3_pointcloud.algorithms import categorical_projection  # noqa: E402
 from sb3_pointcloud.extractor import CPU_PRESET, PointCloudExtractor, shared_neighbours  # noqa: E402
 from sb3_pointcloud.policies import DuelingHead  # noqa: E402
 
@@ -61,18 +62,6 @@ def observations(n: int, seed: int = 0, fill: bool = False) -> th.Tensor:
     return th.as_tensor(obs)
 
 
-def project(next_probs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, support: th.Tensor) -> th.Tensor:
-    """C51 projection of r + gamma * z onto the support, vectorized. (B, Z) -> (B, Z)"""
-    dz = (V_MAX - V_MIN) / (N_ATOMS - 1)
-    tz = (rewards[:, None] + GAMMA * (1 - dones[:, None]) * support[None]).clamp(V_MIN, V_MAX)  # (B, Z)
-    b = (tz - V_MIN) / dz
-    lo, hi = b.floor().long(), b.ceil().long()
-    m = th.zeros_like(next_probs)
-    m.scatter_add_(1, lo, next_probs * (hi.float() - b + (lo == hi).float()))
-    m.scatter_add_(1, hi, next_probs * (b - lo.float()))
-    return m
-
-
 class Ours(th.nn.Module):
     def __init__(self, space, arch, **kw):
         super().__init__()
@@ -94,7 +83,8 @@ def make_update(online, target, support, share_knn: bool):
             with ctx:
                 next_a = (online(next_obs).softmax(-1) * support).sum(-1).argmax(1)  # (B,)
                 next_p = target(next_obs).softmax(-1)[th.arange(B), next_a]  # (B, Z)
-            m = project(next_p.float(), rewards, dones, support)
+            m = categorical_projection(next_p.float(), rewards[:, None], dones[:, None],
+                                       th.full((B, 1), GAMMA), support)
         logits = online(obs)[th.arange(B), actions].float()  # (B, Z)
         loss = -(m * logits.log_softmax(-1)).sum(-1).mean()
         opt.zero_grad()
