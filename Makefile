@@ -32,12 +32,14 @@ bench: $(STAMP)
 	$(PY) benchmarks/replay_memory.py
 
 # The main job: train the CPU preset (progress bar, periodic evaluation, checkpoints), then the
-# paper's protocol against the baselines. `make train ALGO=rainbow STEPS=200000` to change it.
+# paper's protocol against the baselines, for the final model and the zoo's best_model (chosen by
+# the zoo's unmasked EvalCallback). `make train ALGO=rainbow STEPS=200000` to change it.
 train: $(STAMP)
 	$(PY) -m sb3_pointcloud train --algo $(ALGO) --env SearchCoverage-v0 -n $(STEPS) -f logs/main \
 		--progress --eval-freq 10000 --eval-episodes 10 --save-freq 50000 --seed 0
 	$(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100 --out results/main \
-		--agents greedy random frontier lawnmower "$$(ls -dv $(RUNS)/SearchCoverage-v0_* | tail -1)/best_model.zip"
+		--agents greedy random frontier lawnmower $$(d=$$(ls -dv $(RUNS)/SearchCoverage-v0_* | tail -1); \
+		echo "$$d/SearchCoverage-v0.zip $$d/best_model.zip")
 
 clean:
 	rm -rf $(VENV) build *.egg-info
