@@ -18,7 +18,7 @@ One buffer, ``PointCloudReplayBuffer``, does what SB3's buffers cannot do togeth
   transition's look-ahead would otherwise hit the injected done (measured: 0.1 with done = 1
   instead of 2.71 bootstrapped). Batches mix them in proportionally to the counts: the
   number of side samples in a batch of B is Binomial(B, n_side / (n_side + n_main)). Side
-  samples get weight 1 and are not prioritized.
+  samples get weight 1 and are not prioritized. ``side_fraction`` fixes the share instead.
 """
 
 from __future__ import annotations
@@ -140,6 +140,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
         annealed linearly with training progress
     :param compress: pack observations (needs the SearchCoverage layout)
     :param side_store_size: capacity of the illegal-transition store (default: buffer_size // 4)
+    :param side_fraction: expected share of side-store samples per batch; None (default):
+        proportional to the counts. Measured: proportional mixing stops C51 (Rainbow) from
+        learning on the tiny test config (45 vs random 107), with no mixing it reaches 185
     """
 
     def __init__(
@@ -160,6 +163,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
         priority_eps: float = 1e-6,
         compress: bool = True,
         side_store_size: int | None = None,
+        side_fraction: float | None = None,
     ) -> None:
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         if optimize_memory_usage:
@@ -168,6 +172,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
             raise ValueError(f"PointCloudReplayBuffer needs a Discrete action space, got {action_space}")
         if n_steps < 1:
             raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+        if side_fraction is not None and not 0.0 <= side_fraction <= 1.0:
+            raise ValueError(f"side_fraction must be None or lie in [0, 1], got {side_fraction}")
+        self.side_fraction = side_fraction
         if not 0.0 <= alpha <= 1.0 or not 0.0 <= beta <= 1.0:
             raise ValueError(f"alpha and beta must lie in [0, 1], got alpha={alpha}, beta={beta}")
         self.buffer_size = max(buffer_size // n_envs, 1)
@@ -263,7 +270,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
         n_side = self.side_count()
         if n_main == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
-        k_side = np.random.binomial(batch_size, n_side / (n_side + n_main)) if n_side else 0
+        share = n_side / (n_side + n_main) if self.side_fraction is None else self.side_fraction
+        k_side = np.random.binomial(batch_size, share) if n_side else 0
         k_main = batch_size - k_side
         slots, weights = self._draw(k_main)
         main = self._get_samples_at(slots // self.n_envs, slots % self.n_envs, env)

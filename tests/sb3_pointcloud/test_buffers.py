@@ -141,3 +141,16 @@ def test_bad_arguments():
         PointCloudReplayBuffer(10, SPACE, ACT, device="cpu", n_steps=0)
     with pytest.raises(ValueError, match="Discrete"):
         PointCloudReplayBuffer(10, SPACE, spaces.Box(-1, 1, (2,)), device="cpu")
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.5])
+def test_side_fraction_fixes_the_share_of_side_samples(fraction):
+    buf = PointCloudReplayBuffer(100, SPACE, ACT, device="cpu", n_steps=1, side_fraction=fraction)
+    _fill(buf, [1.0] * 40, [False] * 40)
+    for _ in range(2):
+        buf.add_illegal(_obs(0.3), 1, 0.0)
+    np.random.seed(0)
+    share = np.mean([(buf.sample(32).indices < 0).mean() for _ in range(200)])
+    assert share == pytest.approx(fraction, abs=0.02)
+    with pytest.raises(ValueError, match="side_fraction"):
+        PointCloudReplayBuffer(10, SPACE, ACT, device="cpu", side_fraction=1.5)
