@@ -142,7 +142,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
     :param side_store_size: capacity of the illegal-transition store (default: buffer_size // 4)
     :param side_fraction: expected share of side-store samples per batch; None (default):
         proportional to the counts. Measured: proportional mixing stops C51 (Rainbow) from
-        learning on the tiny test config (45 vs random 107), with no mixing it reaches 185
+        learning on the tiny test config (45 vs random 107); with ``side_fraction=0`` it reaches 180
     """
 
     def __init__(

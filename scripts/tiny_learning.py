@@ -1,0 +1,87 @@
+"""Learning on the tiny test configuration: one algorithm against random legal, same layouts.
+
+The figures in the README's "known problem" (and the learning test's budgets) come from here:
+
+    python scripts/tiny_learning.py --algo masked_dqn --steps 3000
+    python scripts/tiny_learning.py --algo masked_qrdqn --steps 6000
+    python scripts/tiny_learning.py --algo rainbow --steps 6000 [--no-per]
+    python scripts/tiny_learning.py --algo rainbow --steps 3000 --v-max 300 [--plain] --no-side
+
+``--plain``: C51 without dueling, spectral norm, n-step, PER and double Q. ``--no-side``: the
+side store is kept out of the batches (its transitions are stored but never sampled).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import numpy as np
+from stable_baselines3.common.env_util import make_vec_env
+
+from envs.search_coverage import SearchCoverageEnv
+from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN, MaskedQRDQN, Rainbow
+
+KW = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 30}
+EX = {"arch": "Cs16h2", "k": 12, "embed_dim": 16, "block_dims": (32,), "attn_dim": 32}
+ALGOS = {"masked_dqn": MaskedDQN, "masked_qrdqn": MaskedQRDQN, "rainbow": Rainbow}
+
+
+def evaluate(policy_fn, n: int = 10) -> tuple[float, float]:
+    """Mean return over layouts 1000..1000+n, and the share of rotations chosen."""
+    env = SearchCoverageEnv(**KW)
+    returns, rotations, total = [], 0, 0
+    for ep in range(n):
+        obs, _ = env.reset(seed=1000 + ep)
+        ret, done = 0.0, False
+        while not done:
+            a = policy_fn(obs, env.action_masks())
+            rotations += a >= 4
+            total += 1
+            obs, r, term, trunc, _ = env.step(a)
+            ret += r
+            done = term or trunc
+        returns.append(ret)
+    return float(np.mean(returns)), rotations / total
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", choices=sorted(ALGOS), default="masked_dqn")
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--v-max", type=float, default=200.0)
+    p.add_argument("--no-per", action="store_true")
+    p.add_argument("--plain", action="store_true")
+    p.add_argument("--no-side", action="store_true")
+    args = p.parse_args(argv)
+    warnings.simplefilter("ignore")
+    algo = ALGOS[args.algo]
+    pk = {"features_extractor_kwargs": EX, "net_arch": [64]}
+    kw = dict(learning_starts=300, buffer_size=20_000, batch_size=32, learning_rate=args.lr, train_freq=2,
+              gradient_steps=1, target_update_interval=300, exploration_fraction=0.5, exploration_final_eps=0.05,
+              seed=0, gamma=0.95)
+    if algo is MaskedQRDQN:
+        pk["n_quantiles"] = 16
+    if algo is Rainbow:
+        pk.update(n_atoms=51, v_max=args.v_max)
+        kw["prioritized"] = not args.no_per
+        if args.plain:
+            pk.update(dueling=False, spectral_norm=False)
+            kw.update(prioritized=False, n_steps=1, double_q=False)
+    if args.no_side:
+        kw["replay_buffer_kwargs"] = {"side_fraction": 0.0}
+    rng = np.random.default_rng(0)
+    random_ret, _ = evaluate(lambda o, m: int(rng.choice(np.flatnonzero(m))))
+    env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**KW)), n_envs=1, seed=0)
+    model = algo("PointCloudPolicy", env, policy_kwargs=pk, **kw)
+    t0 = time.time()
+    model.learn(args.steps)
+    ret, rot = evaluate(lambda o, m: int(model.predict(o, deterministic=True, action_masks=m)[0]))
+    print(f"{args.algo} {vars(args)}: return {ret:.1f} (random legal {random_ret:.1f}), "
+          f"rotations {rot:.0%}, {time.time() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
