@@ -39,6 +39,7 @@ AGENT_CH = 5
 CLASS_CH = {WALL: 6, FLOOR: 7, TARGET: 8, OBSTACLE: 9}
 VALID = 10
 N_CHANNELS = 11
+_CLASS_CH_OF = np.array([CLASS_CH[c] for c in range(N_CLASSES)])  # class id -> one-hot channel
 
 _DEFAULT_OBSTACLES = {"one_room": 0, "multi_room": 0, "clutter": 3}
 
@@ -365,7 +366,7 @@ class SearchCoverageEnv(gym.Env):
         h = self._pose[2]
         obs[0, COS], obs[0, SIN] = math.cos(h * math.pi / 2), math.sin(h * math.pi / 2)
         obs[0, AGENT_CH] = 1.0
-        obs[1 + np.arange(n), np.array([CLASS_CH[c] for c in range(N_CLASSES)])[cls[rows]]] = 1.0
+        obs[1 + np.arange(n), _CLASS_CH_OF[cls[rows]]] = 1.0
         obs[: n + 1, VALID] = 1.0
         return obs
 
