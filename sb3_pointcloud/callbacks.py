@@ -8,12 +8,17 @@ saves at the start of the rollout after ``save_freq`` steps, when the model's st
 its replay buffer agree:
 
     python -m sb3_pointcloud train ... -i logs/rainbow/SearchCoverage-v0_1/checkpoint/SearchCoverage-v0.zip
+
+MaskedEvalCallback / MaskedTrialEvalCallback: the zoo's evaluation callbacks, with masks.
 """
 
 from __future__ import annotations
 
 import os
 
+from rl_zoo3.callbacks import TrialEvalCallback
+from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
+from sb3_contrib.common.maskable.utils import is_masking_supported
 from stable_baselines3.common.callbacks import BaseCallback
 
 
@@ -70,3 +75,25 @@ class ResumableCheckpoint(BaseCallback):
         if self.verbose:
             print(f"checkpoint at {self.num_timesteps} steps: {model_path}")
         return model_path
+
+
+class MaskedEvalCallback(MaskableEvalCallback):
+    """SB3's ``EvalCallback`` that passes the eval env's ``action_masks()`` to ``predict``.
+
+    The zoo evaluates with ``predict(obs)`` alone, so under the collision-free wrapper's
+    ``collide`` mode a proposed collision ends the eval episode, and ``best_model.zip`` is
+    picked by how rarely the unmasked argmax collides, not by the masked policy that is
+    deployed. This callback masks whenever the model is one of ours and the eval env exposes
+    ``action_masks()``; otherwise it evaluates exactly as SB3's ``EvalCallback``.
+    ``zoo.register()`` puts it (and :class:`MaskedTrialEvalCallback`) in the zoo's place.
+    """
+
+    def _on_step(self) -> bool:
+        from .algorithms.masked import MaskedMixin
+
+        self.use_masking = isinstance(self.model, MaskedMixin) and is_masking_supported(self.eval_env)
+        return super()._on_step()
+
+
+class MaskedTrialEvalCallback(TrialEvalCallback, MaskedEvalCallback):
+    """The zoo's Optuna ``TrialEvalCallback`` (report + prune) over the masked evaluation."""

@@ -65,10 +65,15 @@ def sample_rainbow_params(trial, n_actions: int, n_envs: int, additional_args: d
 
 
 def register() -> None:
-    """Idempotent: fill rl_zoo3's ALGOS and HYPERPARAMS_SAMPLER with ours."""
-    from rl_zoo3 import hyperparams_opt
+    """Idempotent: fill rl_zoo3's ALGOS and HYPERPARAMS_SAMPLER with ours, and give the zoo's
+    experiment manager the masked evaluation callbacks (unchanged for models not ours)."""
+    from rl_zoo3 import exp_manager, hyperparams_opt
     from rl_zoo3.utils import ALGOS
 
+    from .callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
+
+    exp_manager.EvalCallback = MaskedEvalCallback
+    exp_manager.TrialEvalCallback = MaskedTrialEvalCallback
     ALGOS.update(ZOO_ALGOS)
     hyperparams_opt.HYPERPARAMS_SAMPLER.update(
         {"masked_dqn": sample_masked_dqn_params, "masked_qrdqn": sample_masked_qrdqn_params,

@@ -112,6 +112,52 @@ def test_register_is_idempotent_and_fills_the_zoo():
     assert "masked_qrdqn" in hyperparams_opt.HYPERPARAMS_SAMPLER
 
 
+def _always_forward(model):
+    """The model's unmasked argmax is always "forward"; its masked one goes forward, else turns."""
+    import torch as th
+
+    model.policy._predict = lambda obs, deterministic=True: th.zeros(len(obs), dtype=th.long)
+    model._q_values = lambda obs: th.tensor([[1.0, 0.1, 0.2, 0.3, 0.5, 0.4]]).repeat(len(obs), 1)
+
+
+def test_zoo_eval_callbacks_pass_masks(tmp_path):
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+
+    from envs.search_coverage import SearchCoverageEnv
+    from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN
+    from sb3_pointcloud.callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
+
+    zoo.register()
+    from rl_zoo3 import exp_manager
+
+    assert exp_manager.EvalCallback is MaskedEvalCallback
+    assert exp_manager.TrialEvalCallback is MaskedTrialEvalCallback
+    kw = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 20}
+
+    def make_env():
+        # "raise": an illegal action executed in evaluation fails the test
+        return make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**kw), on_illegal="raise"), seed=0)
+
+    model = MaskedDQN("PointCloudPolicy", make_env(), buffer_size=10, learning_starts=0, seed=0, policy_kwargs=dict(
+        net_arch=[16], features_extractor_kwargs=dict(arch="Cs16h2", k=8, embed_dim=8, block_dims=(16,), attn_dim=16)))
+    model.set_logger(configure(None, []))
+    _always_forward(model)
+
+    def run(cb_class):
+        cb = cb_class(make_env(), n_eval_episodes=2, eval_freq=1, verbose=0)
+        cb.init_callback(model)
+        cb.n_calls = 1
+        cb._on_step()
+        return cb
+
+    cb = run(MaskedEvalCallback)
+    assert cb.use_masking and cb.last_mean_reward > 0
+    with pytest.raises(ValueError, match="illegal"):  # 20 steps forward in an 11-cell room hit the wall
+        run(EvalCallback)
+
+
 def _optimize_args(storage, n_trials):
     return ["train", "--algo", "masked_dqn", *TINY, "-n", "120", "-optimize", "--n-trials", str(n_trials),
             "--n-jobs", "1", "--sampler", "random", "--pruner", "none", "--storage", str(storage),
