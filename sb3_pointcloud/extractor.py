@@ -139,8 +139,25 @@ class OffsetAttention(nn.Module):
 # 32 on 2 cores, against 0.5 for the paper's Cs256s128h8. It gives up the second embedding
 # block and width: 32 centroids of 20 neighbours (640 > 513 keeps the coverage condition),
 # 64 channels instead of 256.
-CPU_PRESET = {"arch": "Cs32h4", "k": 20, "embed_dim": 32, "block_dims": (64,), "attn_dim": 64}
+# The points go in the agent's frame (egocentric): on the tiny test config MaskedDQN reached
+# 187 against 95 in the world frame (mean of 3 seeds, random legal 108; scripts/tiny_learning.py).
+CPU_PRESET = {"arch": "Cs32h4", "k": 20, "embed_dim": 32, "block_dims": (64,), "attn_dim": 64, "egocentric": True}
 PAPER_PRESET = {"arch": "Cs256s128h8", "k": 32, "embed_dim": 64, "block_dims": (128, 256), "attn_dim": 256}
+
+
+def _to_agent_frame(obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """Points relative to the agent (row 0), rotated so that +x is its heading.
+
+    Returns the network input (agent row unchanged: world position and heading) and the
+    geometry for FPS / kNN (agent at the origin).
+    """
+    xyz = obs[..., XYZ]
+    c, s = obs[:, :1, 3], obs[:, :1, 4]  # (B, 1)
+    d = xyz - xyz[:, :1]
+    ego = th.stack([c * d[..., 0] + s * d[..., 1], c * d[..., 1] - s * d[..., 0], d[..., 2]], dim=-1)
+    inp = th.cat([ego, obs[..., 3:]], dim=-1)
+    inp = th.cat([obs[:, :1], inp[:, 1:]], dim=1)
+    return inp, ego
 
 
 class PointCloudExtractor(BaseFeaturesExtractor):
@@ -157,6 +174,10 @@ class PointCloudExtractor(BaseFeaturesExtractor):
     :param fps_ordered: the observation rows are already in FPS order (the env's layout), so
         FPS is a prefix; set False to compute FPS in every forward
     :param bf16: run the network under bfloat16 autocast on CPU (features come out float32)
+    :param egocentric: express the points in the agent's frame (origin at the agent, x along
+        its heading) before the network sees them, so the geometry lines up with the actions,
+        which are in the agent's frame too. The agent row keeps its world position and heading
+        as features. Distances do not change, so FPS order and neighbourhoods are the same.
     """
 
     def __init__(
@@ -170,6 +191,7 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         n_attn_layers: int = 1,
         fps_ordered: bool = True,
         bf16: bool = False,
+        egocentric: bool = False,
     ) -> None:
         if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 2:
             raise ValueError(f"observation_space must be a Box (N, C), got {observation_space}")
@@ -181,7 +203,10 @@ class PointCloudExtractor(BaseFeaturesExtractor):
             raise ValueError(f"block_dims {block_dims} needs one width per block of {spec} ({len(spec.blocks)})")
         super().__init__(observation_space, features_dim=2 * attn_dim)
         spec.check_coverage(n_rows, k)
+        if egocentric and c_in < 5:
+            raise ValueError(f"egocentric needs the heading channels (cos, sin at 3, 4); observations have {c_in}")
         self.spec, self.k, self.fps_ordered, self.bf16 = spec, k, fps_ordered, bf16
+        self.egocentric = egocentric
         self.embed = nn.Sequential(nn.Linear(c_in, embed_dim), nn.ReLU(), nn.Linear(embed_dim, embed_dim), nn.ReLU())
         blocks, c = [], embed_dim
         for s, width in zip(spec.blocks, block_dims):
@@ -207,10 +232,12 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         n_eff = max(int(mask.sum(1).max()), 1)
         obs, mask = obs[:, :n_eff], mask[:, :n_eff].clone()
         mask[:, 0] = True  # the agent row is always there
-        xyz = obs[..., XYZ]  # (B, N, 3)
-        x = self.embed(obs) * mask[..., None]  # (B, N, C)
         # Same tensor, same neighbourhoods: the key for shared_neighbours().
         key = (obs.data_ptr(), tuple(obs.shape), obs.stride(), self.k)
+        xyz = obs[..., XYZ]  # (B, N, 3)
+        if self.egocentric:
+            obs, xyz = _to_agent_frame(obs)
+        x = self.embed(obs) * mask[..., None]  # (B, N, C)
         for b, block in enumerate(self.blocks):
             xyz, x, mask = block(xyz, x, mask, self.fps_ordered, key + (b,))
         x = self.to_attn(x) * mask[..., None]  # (B, S, D)

@@ -55,13 +55,16 @@ def main(argv=None) -> None:
     p.add_argument("--no-per", action="store_true")
     p.add_argument("--plain", action="store_true")
     p.add_argument("--no-side", action="store_true")
+    p.add_argument("--side-fraction", type=float, default=None)
+    p.add_argument("--egocentric", action="store_true", help="points in the agent's frame (extractor option)")
+    p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     warnings.simplefilter("ignore")
     algo = ALGOS[args.algo]
-    pk = {"features_extractor_kwargs": EX, "net_arch": [64]}
+    pk = {"features_extractor_kwargs": dict(EX, egocentric=args.egocentric), "net_arch": [64]}
     kw = dict(learning_starts=300, buffer_size=20_000, batch_size=32, learning_rate=args.lr, train_freq=2,
               gradient_steps=1, target_update_interval=300, exploration_fraction=0.5, exploration_final_eps=0.05,
-              seed=0, gamma=0.95)
+              seed=args.seed, gamma=0.95)
     if algo is MaskedQRDQN:
         pk["n_quantiles"] = 16
     if algo is Rainbow:
@@ -70,11 +73,11 @@ def main(argv=None) -> None:
         if args.plain:
             pk.update(dueling=False, spectral_norm=False)
             kw.update(prioritized=False, n_steps=1, double_q=False)
-    if args.no_side:
-        kw["replay_buffer_kwargs"] = {"side_fraction": 0.0}
+    if args.no_side or args.side_fraction is not None:
+        kw["replay_buffer_kwargs"] = {"side_fraction": 0.0 if args.no_side else args.side_fraction}
     rng = np.random.default_rng(0)
     random_ret, _ = evaluate(lambda o, m: int(rng.choice(np.flatnonzero(m))))
-    env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**KW)), n_envs=1, seed=0)
+    env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**KW)), n_envs=1, seed=args.seed)
     model = algo("PointCloudPolicy", env, policy_kwargs=pk, **kw)
     t0 = time.time()
     model.learn(args.steps)

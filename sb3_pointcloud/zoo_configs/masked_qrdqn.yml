@@ -1,14 +1,14 @@
 # MaskedQRDQN for rl_zoo3 (QR-DQN, dueling quantile head, collision-free exploration).
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 1.5e5
   env_wrapper:
     - sb3_pointcloud.wrappers.CollisionFreeWrapper:
         on_illegal: collide
   callback:  # model + replay buffer, atomically, for -i after a kill
     - sb3_pointcloud.callbacks.ResumableCheckpoint:
         save_freq: 10000
-  learning_rate: !!float 1e-4
+  learning_rate: !!float 2.5e-4
   buffer_size: 100000
   learning_starts: 5000
   batch_size: 32
@@ -19,7 +19,7 @@ SearchCoverage-v0: &cpu
   exploration_fraction: 0.5
   exploration_final_eps: 0.01
   n_steps: 3
-  policy_kwargs: "dict(n_quantiles=50, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64))"
+  policy_kwargs: "dict(n_quantiles=50, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True))"
 
 SearchCoverage-Clutter-v0: *cpu
 SearchCoverage-MultiRoom-v0: *cpu

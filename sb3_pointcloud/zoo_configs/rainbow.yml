@@ -6,14 +6,14 @@
 # README), the paper's exploration and Rainbow settings scaled to a CPU budget.
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 1.5e5
   env_wrapper:
     - sb3_pointcloud.wrappers.CollisionFreeWrapper:
         on_illegal: collide  # the zoo's EvalCallback predicts without masks
   callback:  # model + replay buffer, atomically, for -i after a kill
     - sb3_pointcloud.callbacks.ResumableCheckpoint:
         save_freq: 10000
-  learning_rate: !!float 6.25e-5
+  learning_rate: !!float 2.5e-4
   buffer_size: 100000
   learning_starts: 5000
   batch_size: 32
@@ -26,14 +26,17 @@ SearchCoverage-v0: &cpu
   exploration_final_eps: 0.0
   n_steps: 3
   prioritized: true
-  replay_buffer_kwargs: "dict(alpha=0.5, beta=0.4, beta_final=1.0)"
-  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64), optimizer_kwargs=dict(eps=1.5e-4))"
+  # side_fraction=0: collisions stay out of C51's batches. Mixed in (even 3 %), their delta-at-0
+  # targets dominate the cross-entropy and the policy collapses to turning in place (tiny
+  # config: 30 vs 175; scripts/tiny_learning.py). The masks keep collisions out at run time.
+  replay_buffer_kwargs: "dict(alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0)"
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True), optimizer_kwargs=dict(eps=1.5e-4))"
 
 SearchCoverage-Clutter-v0: *cpu
 
 SearchCoverage-MultiRoom-v0:
   <<: *cpu
-  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64), optimizer_kwargs=dict(eps=1.5e-4))"
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True), optimizer_kwargs=dict(eps=1.5e-4))"
 
 # The paper's baseline-study preset: 20,000 episodes x 65 steps, epsilon 1 -> 0 over 200k
 # steps (0.1538 of 1.3M), learning from step 15k, C51 on [0, 415], Cs256s128h8 with K = 32,

@@ -98,3 +98,49 @@ def test_bf16_autocast_gives_float32_features_close_to_fp32(env_obs):
 def test_bad_observation_space_is_reported():
     with pytest.raises(ValueError, match="observation_space must be a Box"):
         PointCloudExtractor(spaces.Box(-1, 1, (10,)), arch="Cs4h1")
+
+
+def test_agent_frame_hand_computed():
+    from sb3_pointcloud.extractor import _to_agent_frame
+
+    obs = th.zeros(1, 3, 11)
+    obs[0, 0, :5] = th.tensor([1.0, 2.0, 0.5, 0.0, 1.0])  # agent at (1, 2), heading +y
+    obs[0, 1, :3] = th.tensor([1.0, 3.0, 0.0])  # one ahead, 0.5 below the sensor
+    obs[0, 2, :3] = th.tensor([0.0, 2.0, 0.5])  # one to the left (-x when facing +y)
+    inp, ego = _to_agent_frame(obs)
+    assert th.allclose(ego[0], th.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, -0.5], [0.0, 1.0, 0.0]]), atol=1e-6)
+    assert th.equal(inp[0, 0], obs[0, 0]), "the agent row keeps its world pose"
+    assert th.equal(inp[0, 1:, :3], ego[0, 1:]) and th.equal(inp[..., 3:], obs[..., 3:])
+
+
+def test_agent_frame_matches_the_envs_moves():
+    """After the env's "forward", every old point is one cell nearer along the agent's x; after
+    "rotate_ccw" (a quarter turn to the left), what was on the left is ahead."""
+    from sb3_pointcloud.extractor import _to_agent_frame
+
+    env = SearchCoverageEnv(sensor_resolution=(80, 48))
+    env.reset(seed=3)
+    cell = 1.0 / env._scale  # one cell in observation units
+    for action, shift in ((0, lambda e: e - th.tensor([cell, 0.0, 0.0])), (5, lambda e: e[:, [1, 0, 2]] * th.tensor([1.0, -1.0, 1.0]))):
+        while not env.action_masks()[action]:
+            env.step(4)
+        before = th.as_tensor(env._observation())[None]
+        env.step(action)
+        after = th.as_tensor(env._observation())[None]
+        world = {tuple(np.round(r[:3].numpy(), 5)): i for i, r in enumerate(after[0, 1:]) if r[-1] > 0}
+        ego_b, ego_a = _to_agent_frame(before)[1][0], _to_agent_frame(after)[1][0]
+        rows = [(i, world[k]) for i, r in enumerate(before[0, 1:]) if r[-1] > 0 and (k := tuple(np.round(r[:3].numpy(), 5))) in world]
+        assert len(rows) >= 8  # points whose voxel got no new hit keep their coordinates
+        b = th.stack([ego_b[1 + i] for i, _ in rows])
+        a = th.stack([ego_a[1 + j] for _, j in rows])
+        assert th.allclose(shift(b), a, atol=1e-5), ACTION_NAMES[action]
+
+
+ACTION_NAMES = ("forward", "backward", "left", "right", "rotate_cw", "rotate_ccw")
+
+
+def test_egocentric_extractor_runs_and_learns_its_gradients(env_obs):
+    space, obs = env_obs
+    ex = _small(space, "Cs32h4", k=8, embed_dim=16, block_dims=(32,), attn_dim=32, egocentric=True)
+    ex(obs).sum().backward()
+    assert all(p.grad is not None for p in ex.parameters())
