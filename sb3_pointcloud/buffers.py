@@ -18,7 +18,8 @@ One buffer, ``PointCloudReplayBuffer``, does what SB3's buffers cannot do togeth
   transition's look-ahead would otherwise hit the injected done (measured: 0.1 with done = 1
   instead of 2.71 bootstrapped). Batches mix them in proportionally to the counts: the
   number of side samples in a batch of B is Binomial(B, n_side / (n_side + n_main)). Side
-  samples get weight 1 and are not prioritized. ``side_fraction`` fixes the share instead.
+  samples get weight 1 and are not prioritized. ``side_fraction`` fixes the share instead
+  (Rainbow's default is 0: see :mod:`sb3_pointcloud.algorithms.rainbow`).
 """
 
 from __future__ import annotations
@@ -142,7 +143,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
     :param side_store_size: capacity of the illegal-transition store (default: buffer_size // 4)
     :param side_fraction: expected share of side-store samples per batch; None (default):
         proportional to the counts. Measured: proportional mixing stops C51 (Rainbow) from
-        learning on the tiny test config (45 vs random 107); with ``side_fraction=0`` it reaches 180
+        learning on the tiny test config (45 vs random 107); with ``side_fraction=0`` it reaches
+        180, which is Rainbow's default
     """
 
     def __init__(

@@ -145,17 +145,20 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
     :param n_steps: n-step returns (3)
     :param prioritized: prioritized replay; alpha / beta go in ``replay_buffer_kwargs``
     :param double_q: choose the next action with the online net (None: the class default)
-    The rest goes to the SB3 algorithm.
+    The rest goes to the SB3 algorithm. ``replay_buffer_kwargs`` may set ``side_fraction``;
+    without it, the class default ``default_side_fraction`` applies (None: proportional).
     """
 
     default_double_q = True
+    default_side_fraction: float | None = None
 
     def __init__(self, policy, env, *args, n_steps: int = 3, prioritized: bool = False, double_q: bool | None = None,
                  replay_buffer_kwargs: dict | None = None, gamma: float = 0.99, **kwargs) -> None:
         self.double_q = self.default_double_q if double_q is None else bool(double_q)
         if kwargs.pop("replay_buffer_class", None) not in (None, PointCloudReplayBuffer):
             raise ValueError(f"{type(self).__name__} uses PointCloudReplayBuffer (it keeps illegal transitions apart)")
-        rb_kwargs = {"n_steps": n_steps, "gamma": gamma, "prioritized": prioritized, **(replay_buffer_kwargs or {})}
+        rb_kwargs = {"n_steps": n_steps, "gamma": gamma, "prioritized": prioritized,
+                     "side_fraction": self.default_side_fraction, **(replay_buffer_kwargs or {})}
         super().__init__(policy, env, *args, gamma=gamma, replay_buffer_class=PointCloudReplayBuffer,
                          replay_buffer_kwargs=rb_kwargs, **kwargs)
         self._init_masked()

@@ -6,6 +6,14 @@ are Hessel et al. 2018's, as the paper used them: Adam (lr 6.25e-5, eps 1.5e-4),
 alpha 0.5 and beta 0.4 -> 1, gamma 0.99, batch 32, 51 atoms on [0, 415], a target update
 every 8,000 steps. The ε schedule (1 -> 0 over 200k steps, learning from step 15k) lives in
 the zoo configs.
+
+One default differs from the masked DQNs: the illegal transitions of the side store are kept
+out of the batches (``side_fraction=0``; pass ``replay_buffer_kwargs={"side_fraction": f}`` to
+mix them in). Their targets are a point mass at the collision reward, and under C51's
+cross-entropy a few per batch outweigh the rest: on the tiny test config the policy collapsed
+to turning in place (30 with 3 % side samples, 26-57 proportional, against 175-180 without, and
+random legal 108; ``scripts/tiny_learning.py``). The masks keep collisions out at run time, so
+nothing has to be learnt about them for the masked policy.
 """
 
 from __future__ import annotations
@@ -50,6 +58,7 @@ class Rainbow(MaskedAlgorithm, DQN):
     """The paper's agent, with collision-free exploration (see :mod:`.masked`)."""
 
     policy_aliases: ClassVar[dict[str, Any]] = {**DQN.policy_aliases, "PointCloudPolicy": C51Policy}
+    default_side_fraction = 0.0
 
     def __init__(self, policy, env, learning_rate=6.25e-5, buffer_size: int = 1_000_000,
                  learning_starts: int = 15_000, batch_size: int = 32, gamma: float = 0.99, train_freq=1,

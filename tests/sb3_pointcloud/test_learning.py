@@ -10,10 +10,10 @@ import pytest
 from stable_baselines3.common.env_util import make_vec_env
 
 from envs.search_coverage import SearchCoverageEnv
-from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN, MaskedQRDQN
+from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN, MaskedQRDQN, Rainbow
 
 KW = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 30}
-EX = {"arch": "Cs16h2", "k": 12, "embed_dim": 16, "block_dims": (32,), "attn_dim": 32}
+EX = {"arch": "Cs16h2", "k": 12, "embed_dim": 16, "block_dims": (32,), "attn_dim": 32, "egocentric": True}
 
 
 def _mean_return(policy_fn, n=10):
@@ -35,13 +35,12 @@ def _random_return():
     return _mean_return(lambda o, m: int(rng.choice(np.flatnonzero(m))))
 
 
-# (policy kwargs, algorithm kwargs, env steps). Measured here: MaskedDQN 163 vs random 107 at
-# 3,000 steps; MaskedQRDQN 122 at 6,000 (36 at 3,000). Rainbow stays below random at this
-# budget (45 at 6,000 steps with PER, 57 without; its greedy policy rotates in place), so it is
-# not asserted here yet: see the README's open problems.
+# (policy kwargs, algorithm kwargs, env steps), egocentric points. Measured with
+# scripts/tiny_learning.py (seed 0 here): see the README's learning figures.
 CONFIGS = {
     MaskedDQN: ({}, {"learning_rate": 1e-3}, 3000),
-    MaskedQRDQN: ({"n_quantiles": 16}, {"learning_rate": 1e-3}, 6000),
+    MaskedQRDQN: ({"n_quantiles": 16}, {"learning_rate": 1e-3}, 3000),
+    Rainbow: ({"n_atoms": 51, "v_max": 300.0}, {"learning_rate": 1e-3}, 3000),
 }
 
 
@@ -57,4 +56,5 @@ def test_beats_random_legal_on_a_tiny_env(algo):
     model.learn(steps)
     learned = _mean_return(lambda o, m: int(model.predict(o, deterministic=True, action_masks=m)[0]))
     baseline = _random_return()
+    print(f"{algo.__name__}: {learned:.1f} vs random legal {baseline:.1f}")
     assert learned > baseline, (learned, baseline)
