@@ -211,3 +211,36 @@ def test_killing_a_worker_mid_trial_loses_no_completed_trial(tmp_path):
     _cli(_optimize_args(storage, 1), tmp_path)  # the study stays usable
     after = {t.number for t in _complete(_study(storage))}
     assert done < after
+
+
+@pytest.mark.slow
+def test_subproc_vec_env_and_a_fresh_process_load(tmp_path):
+    """Two env workers (the env pickles and its id resolves in them), then the model trained by
+    the CLI loads in a fresh process: with plain DQN.load it predicts; with ours and masks, a
+    CollisionFreeWrapper(on_illegal="raise") episode never sees an illegal action."""
+    _cli(["train", "--algo", "masked_dqn", *TINY, "-n", "160", "--vec-env", "subproc", "--eval-freq", "-1",
+          "-f", "logs", "--seed", "4", *_small_params("masked_dqn"), "n_envs:2"], tmp_path)
+    model_zip = tmp_path / "logs" / "masked_dqn" / "SearchCoverage-v0_1" / "SearchCoverage-v0.zip"
+    assert model_zip.exists()
+    code = f"""
+import numpy as np
+from stable_baselines3 import DQN
+from envs.search_coverage import SearchCoverageEnv
+from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN
+env = CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(40, 24), max_points=192, max_episode_steps=40),
+                           on_illegal="raise")
+obs, _ = env.reset(seed=7)
+plain = DQN.load(r"{model_zip}", buffer_size=1)
+assert plain.num_timesteps == 160, plain.num_timesteps
+assert 0 <= int(plain.predict(obs, deterministic=True)[0]) < 6
+ours = MaskedDQN.load(r"{model_zip}", buffer_size=1)
+done, steps = False, 0
+while not done:
+    a, _ = ours.predict(obs, deterministic=True, action_masks=env.action_masks())
+    obs, r, term, trunc, info = env.step(int(a))
+    done, steps = term or trunc, steps + 1
+print("ok", steps)
+"""
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split()[-2:] == ["ok", "40"]
