@@ -163,5 +163,16 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
                          replay_buffer_kwargs=rb_kwargs, **kwargs)
         self._init_masked()
 
+    def _setup_model(self) -> None:
+        # Our buffer does the n-step returns; SB3's own n-step path stays off (it would warn
+        # that n_steps is ignored). A load with n_steps=... (the zoo's -i passes the config's)
+        # reaches the buffer this way.
+        n = int(getattr(self, "n_steps", 1))
+        if n > 1:
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "n_steps": n}
+        self.n_steps = 1
+        super()._setup_model()
+        self.n_steps = int(self.replay_buffer_kwargs.get("n_steps", 1))
+
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_episode_stats"]

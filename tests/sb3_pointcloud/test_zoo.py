@@ -63,10 +63,16 @@ def test_killed_run_resumes_from_its_checkpoint_and_replay_buffer(tmp_path):
 
     steps = MaskedDQN.load(folder / "model.zip", buffer_size=1).num_timesteps
     assert saved >= 120 and saved == steps, "a complete, consistent checkpoint survives the kill"
-    _cli([*args, "-n", "60", "-i", str(folder / "model.zip"), "--save-replay-buffer", "--seed", "3"], tmp_path)
-    with open(tmp_path / "logs" / "masked_dqn" / "SearchCoverage-v0_2" / "replay_buffer.pkl", "rb") as f:
+    # -n is the run's total: the resumed run trains the 60 steps it still owes, counting on
+    # from the checkpoint (the zoo alone would restart the count, and with it the ε schedule).
+    out = _cli([*args, "-n", str(saved + 60), "-i", str(folder / "model.zip"), "--save-replay-buffer", "--seed", "3"],
+               tmp_path)
+    assert f"Resuming at step {saved:,}" in out.stdout
+    run2 = tmp_path / "logs" / "masked_dqn" / "SearchCoverage-v0_2"
+    with open(run2 / "replay_buffer.pkl", "rb") as f:
         resumed = pickle.load(f).size()
     assert resumed == saved + 60, "the resumed run kept the checkpoint's transitions and added its own"
+    assert MaskedDQN.load(run2 / "SearchCoverage-v0.zip", buffer_size=1).num_timesteps == saved + 60
 
 
 @pytest.mark.slow
