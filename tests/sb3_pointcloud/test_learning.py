@@ -40,7 +40,7 @@ def _random_return():
 CONFIGS = {
     MaskedDQN: ({}, {"learning_rate": 1e-3}, 3000),
     MaskedQRDQN: ({"n_quantiles": 16}, {"learning_rate": 1e-3}, 3000),
-    Rainbow: ({"n_atoms": 51, "v_max": 300.0}, {"learning_rate": 1e-3}, 3000),
+    Rainbow: ({"n_atoms": 51, "v_max": 300.0}, {"learning_rate": 1e-3}, 4500),
 }
 
 
