@@ -209,10 +209,15 @@ def run_zoo(command: str, argv: list[str]) -> int:
         sys.argv = ["sb3-pointcloud enjoy", *argv]
         enjoy()
     else:
-        from rl_zoo3.record_video import record_video
+        import importlib.util
+        import runpy
 
+        if importlib.util.find_spec("moviepy") is None:
+            raise SystemExit("record-video needs moviepy (SB3's VecVideoRecorder): pip install 'sb3-pointcloud[video]'")
+
+        # rl_zoo3.record_video is a script (its work sits under `if __name__ == "__main__"`).
         sys.argv = ["sb3-pointcloud record-video", *argv]
-        record_video()
+        runpy.run_module("rl_zoo3.record_video", run_name="__main__", alter_sys=False)
     return 0
 
 

@@ -37,6 +37,11 @@ def test_zoo_train_then_enjoy(algo, tmp_path):
     config = yaml.load((run / "SearchCoverage-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     assert dict(config)["policy"] == "PointCloudPolicy"
     _cli(["enjoy", "--algo", algo, *TINY, "-f", "logs", "--exp-id", "1", "-n", "30", "--no-render"], tmp_path)
+    if algo == "masked_dqn":
+        _cli(["record-video", "--algo", algo, *TINY, "-f", "logs", "--exp-id", "1", "-n", "12", "-o", "videos"],
+             tmp_path)
+        (video,) = (tmp_path / "videos").glob("*.mp4")
+        assert video.stat().st_size > 1000
 
 
 @pytest.mark.slow
