@@ -78,6 +78,35 @@ def run_agent(agent, env: gym.Env, episodes: int, steps: int, seed: int = 0, pro
     return out
 
 
+class EpsilonGreedy:
+    """Evaluation-time epsilon-greedy around an agent, the DQN papers' protocol (epsilon = 0.05).
+
+    With probability ``epsilon`` the step takes a uniformly random legal action (from the masks;
+    any action when none are given), otherwise the agent's own. A deterministic, memoryless
+    policy that comes back to an identical observation (nothing new seen since it was last
+    there) repeats the same cycle until the episode ends; the random steps break such cycles.
+    One generator, seeded once, so an evaluation is reproducible.
+    """
+
+    def __init__(self, agent, epsilon: float, n_actions: int, seed: int = 0):
+        if not 0.0 <= float(epsilon) <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
+        self.agent, self.epsilon, self.n_actions = agent, float(epsilon), int(n_actions)
+        self.rng = np.random.default_rng(seed)
+        self._inner_masks = _accepts_masks(agent)
+
+    def reset(self) -> None:
+        if hasattr(self.agent, "reset"):
+            self.agent.reset()
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True, action_masks=None):
+        if self.rng.random() < self.epsilon:
+            legal = np.arange(self.n_actions) if action_masks is None else np.flatnonzero(np.asarray(action_masks))
+            return np.int64(self.rng.choice(legal)), state
+        kw = {"action_masks": action_masks} if self._inner_masks and action_masks is not None else {}
+        return self.agent.predict(observation, state, episode_start, deterministic, **kw)
+
+
 def _accepts_masks(agent) -> bool:
     import inspect
 

@@ -101,3 +101,55 @@ def test_bad_cli_arguments():
         main(["evaluate", "--agents", "greedy", "--episodes", "0"])
     with pytest.raises(SystemExit, match="gredy"):
         main(["evaluate", "--agents", "gredy", "--episodes", "1", "--steps", "2", "--env-kwargs", *ENV_KW])
+
+
+class _Always:
+    """A stand-in agent that always proposes the same action and records the masks it got."""
+
+    def __init__(self, action):
+        self.action, self.masks = action, []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True, action_masks=None):
+        self.masks.append(action_masks)
+        return np.int64(self.action), state
+
+
+def test_epsilon_greedy_draws_uniformly_among_legal_actions():
+    from sb3_pointcloud.evaluation import EpsilonGreedy
+
+    mask = np.array([False, True, True, False, True, False])
+    inner = _Always(0)
+    agent = EpsilonGreedy(inner, 1.0, 6, seed=3)
+    acts = np.array([int(agent.predict(None, action_masks=mask)[0]) for _ in range(3000)])
+    assert set(np.unique(acts)) == {1, 2, 4}
+    counts = np.bincount(acts, minlength=6)[[1, 2, 4]]
+    assert np.all(np.abs(counts / 3000 - 1 / 3) < 0.04), counts
+    assert inner.masks == []  # epsilon = 1 never asks the agent
+
+
+def test_epsilon_greedy_mixes_at_the_given_rate_and_passes_masks():
+    from sb3_pointcloud.evaluation import EpsilonGreedy
+
+    mask = np.array([True, False, True, True, True, True])
+    inner = _Always(5)
+    agent = EpsilonGreedy(inner, 0.2, 6, seed=0)
+    acts = np.array([int(agent.predict(None, action_masks=mask)[0]) for _ in range(4000)])
+    # the agent's action 5 comes from the agent (0.8) or from the random draw (0.2 / 5)
+    assert abs(np.mean(acts == 5) - (0.8 + 0.2 / 5)) < 0.03
+    assert 1 not in acts
+    assert all(m is mask for m in inner.masks) and abs(len(inner.masks) / 4000 - 0.8) < 0.03
+    zero = EpsilonGreedy(_Always(2), 0.0, 6, seed=0)
+    assert all(int(zero.predict(None, action_masks=mask)[0]) == 2 for _ in range(200))
+    with pytest.raises(ValueError, match="epsilon"):
+        EpsilonGreedy(inner, 1.5, 6)
+
+
+def test_cli_epsilon_is_checked_and_recorded(tmp_path):
+    with pytest.raises(SystemExit, match="--epsilon"):
+        main(["evaluate", "--agents", "greedy", "--epsilon", "-0.1", "--episodes", "1", "--steps", "2"])
+    out = tmp_path / "e"
+    main(["evaluate", "--agents", "greedy", "--epsilon", "0.05", "--episodes", "1", "--steps", "3",
+          "--out", str(out), "--no-progress", "--env-kwargs", *ENV_KW])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["meta"]["epsilon"] == 0.05
+    assert list(summary["agents"]) == ["greedy"]  # baselines keep their own policy and name
