@@ -6,8 +6,9 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: setup test bench train clean
 
-ALGO  ?= masked_dqn
-STEPS ?= 100000
+ALGO  ?= rainbow
+STEPS ?= 150000
+PARAMS ?=
 RUNS  := logs/main/$(ALGO)
 
 $(PY):
@@ -31,15 +32,21 @@ bench: $(STAMP)
 	$(PY) benchmarks/learner_update.py
 	$(PY) benchmarks/replay_memory.py
 
-# The main job: train the CPU preset (progress bar, periodic evaluation, checkpoints), then the
-# paper's protocol against the baselines, for the final model and the zoo's best_model (chosen by
-# the zoo's unmasked EvalCallback). `make train ALGO=rainbow STEPS=200000` to change it.
+# The main job: train the CPU preset (progress bar, periodic masked evaluation, checkpoints),
+# then the paper's protocol against the baselines for the final model and the zoo's best_model,
+# deterministic (results/main) and epsilon-greedy at 0.05 (results/main_eps). Training episodes
+# are 100 steps, as long as the evaluation's. `make train ALGO=masked_dqn STEPS=200000` changes it;
+# an interrupted run resumes with `make train RESUME=logs/main/rainbow/SearchCoverage-v0_1`.
+MAIN_ENV := --env SearchCoverage-v0 --env-kwargs max_episode_steps:100
+LAST_RUN  = $$(ls -dv $(RUNS)/SearchCoverage-v0_* | tail -1)
 train: $(STAMP)
-	$(PY) -m sb3_pointcloud train --algo $(ALGO) --env SearchCoverage-v0 -n $(STEPS) -f logs/main \
-		--progress --eval-freq 10000 --eval-episodes 10 --save-freq 50000 --seed 0
-	$(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100 --out results/main \
-		--agents greedy random frontier lawnmower $$(d=$$(ls -dv $(RUNS)/SearchCoverage-v0_* | tail -1); \
-		echo "$$d/SearchCoverage-v0.zip $$d/best_model.zip")
+	$(PY) -m sb3_pointcloud train --algo $(ALGO) $(MAIN_ENV) -n $(STEPS) -f logs/main $(PARAMS) \
+		--progress --eval-freq 10000 --eval-episodes 10 --save-freq 50000 --seed 0 \
+		$(if $(RESUME),-i $(RESUME)/checkpoint/model.zip)
+	d=$(LAST_RUN); $(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100 \
+		--out results/main --agents greedy frontier lawnmower random $$d/SearchCoverage-v0.zip $$d/best_model.zip
+	d=$(LAST_RUN); $(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100 \
+		--out results/main_eps --epsilon 0.05 --agents greedy $$d/SearchCoverage-v0.zip $$d/best_model.zip
 
 clean:
 	rm -rf $(VENV) build *.egg-info

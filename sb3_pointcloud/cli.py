@@ -50,27 +50,33 @@ def make_env(env_id: str, env_kwargs: dict, steps: int | None = None):
 def cmd_evaluate(args) -> int:
     from tqdm.auto import tqdm
 
-    from .evaluation import EpsilonGreedy, agent_label, load_agent, run_agent, write_results
+    from .evaluation import EpsilonGreedy, LoopBreaker, agent_labels, load_agent, run_agent, write_results
 
     if not 0.0 <= args.epsilon <= 1.0:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
     env_kwargs = parse_kwargs(args.env_kwargs)
+    try:
+        labels = agent_labels(args.agents)
+    except ValueError as err:
+        raise SystemExit(f"--agents: {err}") from None
     runs = {}
     with tqdm(total=len(args.agents) * args.episodes * args.steps, unit="step", disable=args.no_progress) as bar:
-        for spec in args.agents:
+        for spec, label in zip(args.agents, labels):
             env = make_env(args.env, env_kwargs, args.steps)
             try:
                 agent = load_agent(spec, env, seed=args.seed)
             except ValueError as err:
                 raise SystemExit(f"--agents {spec!r}: {err}") from None
-            label = agent_label(spec)
+            if args.break_loops and spec.endswith(".zip"):
+                agent = LoopBreaker(agent, env.action_space.n)
+                label += " (break-loops)"
             if args.epsilon > 0 and spec.endswith(".zip"):
                 agent = EpsilonGreedy(agent, args.epsilon, env.action_space.n, seed=args.seed)
                 label += f" (eps={args.epsilon:g})"
             bar.set_description(label)
             runs[label] = run_agent(agent, env, args.episodes, args.steps, seed=args.seed, progress=bar)
     meta = {"env": args.env, "env_kwargs": env_kwargs, "episodes": args.episodes, "steps": args.steps,
-            "epsilon": args.epsilon}
+            "epsilon": args.epsilon, "break_loops": args.break_loops}
     summary = write_results(runs, args.out, args.seed, meta)
     print(f"{'agent':24s} {'points@' + str(args.steps):>16s} {'IQM':>8s} {'AUC':>14s} {'1st target':>10s} {'coll':>5s}")
     for name, s in summary["agents"].items():
@@ -142,6 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--epsilon", type=float, default=0.0,
                    help="model agents (.zip) act epsilon-greedily over legal actions, as in DQN's evaluation "
                         "(0.05); baselines are not changed. Default 0: deterministic")
+    e.add_argument("--break-loops", action="store_true",
+                   help="model agents remember the actions they took at each observation of the episode and, "
+                        "at a repeated one, take their best least-tried legal action (deterministic)")
     e.add_argument("--no-progress", action="store_true")
     e.set_defaults(func=cmd_evaluate)
 

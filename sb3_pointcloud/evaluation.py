@@ -107,12 +107,49 @@ class EpsilonGreedy:
         return self.agent.predict(observation, state, episode_start, deterministic, **kw)
 
 
+class LoopBreaker:
+    """Episode memory that keeps a deterministic masked agent out of cycles.
+
+    The env is deterministic and the observation is the whole state the agent sees (its pose
+    and the cloud so far), so an agent that takes the same action at an observation it has
+    already been at repeats the same cycle to the end of the episode. This wrapper counts, per
+    episode, the actions taken at each observation (keyed by its bytes) and hands the agent the
+    masks of the legal actions tried least often there: the first visit is the agent's own
+    choice, a repeat gets its best untried action, and so on. No randomness; needs an agent
+    that takes ``action_masks``.
+    """
+
+    def __init__(self, agent, n_actions: int):
+        if not _accepts_masks(agent):
+            raise ValueError(f"LoopBreaker needs an agent whose predict takes action_masks, got {type(agent).__name__}")
+        self.agent, self.n_actions = agent, int(n_actions)
+        self.tries: dict[bytes, np.ndarray] = {}
+        self.repeats = 0  # steps at an observation already seen in this episode
+
+    def reset(self) -> None:
+        self.tries.clear()
+        self.repeats = 0
+        if hasattr(self.agent, "reset"):
+            self.agent.reset()
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True, action_masks=None):
+        legal = np.ones(self.n_actions, bool) if action_masks is None else np.asarray(action_masks, bool)
+        key = np.ascontiguousarray(observation).tobytes()
+        counts = self.tries.setdefault(key, np.zeros(self.n_actions, np.int64))
+        if counts.any():
+            self.repeats += 1
+        least = legal & (counts == counts[legal].min()) if legal.any() else legal
+        action, state = self.agent.predict(observation, state, episode_start, deterministic, action_masks=least)
+        counts[int(np.asarray(action).reshape(()))] += 1
+        return action, state
+
+
 def _accepts_masks(agent) -> bool:
     import inspect
 
     try:
         return "action_masks" in inspect.signature(agent.predict).parameters
-    except (TypeError, ValueError):
+    except (AttributeError, TypeError, ValueError):
         return False
 
 
@@ -228,8 +265,22 @@ def load_model(path: str):
     return cls.load(path, buffer_size=1, device="cpu")
 
 
-def agent_label(spec: str) -> str:
-    if spec.endswith(".zip"):
-        parent = os.path.basename(os.path.dirname(os.path.abspath(spec)))
-        return f"{parent}/{os.path.basename(spec)[:-4]}" if parent else os.path.basename(spec)[:-4]
-    return spec
+def agent_label(spec: str, depth: int = 2) -> str:
+    """A baseline's name, or a model's path without ``.zip``, its last ``depth`` parts."""
+    if not spec.endswith(".zip"):
+        return spec
+    parts = os.path.abspath(spec)[:-4].split(os.sep)
+    return "/".join(parts[-depth:])
+
+
+def agent_labels(specs: list[str]) -> list[str]:
+    """Distinct labels: model paths get as many trailing parts as it takes to tell them apart
+    (two runs both called ``SearchCoverage-v0_1`` in different folders); a repeated spec is refused."""
+    dup = [s for s in specs if specs.count(s) > 1]
+    if dup:
+        raise ValueError(f"agent {dup[0]!r} is given twice")
+    for depth in range(2, 64):
+        labels = [agent_label(s, depth) for s in specs]
+        if len(set(labels)) == len(labels):
+            return labels
+    return list(specs)

@@ -153,3 +153,59 @@ def test_cli_epsilon_is_checked_and_recorded(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["meta"]["epsilon"] == 0.05
     assert list(summary["agents"]) == ["greedy"]  # baselines keep their own policy and name
+
+
+def test_agent_labels_tell_same_named_runs_apart():
+    from sb3_pointcloud.evaluation import agent_labels
+
+    specs = ["greedy", "a/rainbow/SearchCoverage-v0_1/best_model.zip", "b/rainbow/SearchCoverage-v0_1/best_model.zip",
+             "b/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip"]
+    assert agent_labels(specs) == ["greedy", "a/rainbow/SearchCoverage-v0_1/best_model",
+                                   "b/rainbow/SearchCoverage-v0_1/best_model", "b/rainbow/SearchCoverage-v0_1/SearchCoverage-v0"]
+    assert agent_labels(["x/run/m.zip", "random"]) == ["run/m", "random"]
+    with pytest.raises(SystemExit, match="given twice"):
+        main(["evaluate", "--agents", "greedy", "greedy", "--episodes", "1", "--steps", "2"])
+
+
+class _FirstAllowed:
+    """Prefers actions in a fixed order; takes the first one the masks allow."""
+
+    def __init__(self, order):
+        self.order = list(order)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True, action_masks=None):
+        allowed = np.ones(6, bool) if action_masks is None else np.asarray(action_masks)
+        return np.int64(next(a for a in self.order if allowed[a])), state
+
+
+def test_loop_breaker_hands_out_the_least_tried_legal_actions_at_a_repeated_observation():
+    from sb3_pointcloud.evaluation import LoopBreaker
+
+    agent = LoopBreaker(_FirstAllowed([3, 0, 1, 2, 4, 5]), 6)
+    same, other = np.zeros((3, 2), np.float32), np.ones((3, 2), np.float32)
+    legal = np.array([True, False, True, True, True, True])
+    got = [int(agent.predict(same, action_masks=legal)[0]) for _ in range(7)]
+    # the agent's order, skipping the illegal 1, each action once, then round again
+    assert got == [3, 0, 2, 4, 5, 3, 0]
+    assert int(agent.predict(other, action_masks=legal)[0]) == 3  # a new observation: the agent's own choice
+    assert agent.repeats == 6
+    agent.reset()
+    assert int(agent.predict(same, action_masks=legal)[0]) == 3 and agent.repeats == 0
+    with pytest.raises(ValueError, match="action_masks"):
+        LoopBreaker(object(), 6)
+
+
+def test_loop_breaker_gets_a_spinning_agent_out_of_its_cycle():
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from sb3_pointcloud.evaluation import LoopBreaker, run_agent
+
+    env = gym.make("SearchCoverage-v0", sensor_resolution=(80, 48), max_episode_steps=40)
+    spinner = _FirstAllowed([4, 0, 2, 3, 1, 5])  # rotates clockwise for ever
+    plain = run_agent(spinner, env, episodes=3, steps=40)
+    broken = run_agent(LoopBreaker(spinner, 6), env, episodes=3, steps=40)
+    # four turns see everything the spot offers, then the plain spinner adds nothing
+    assert np.all(plain["points"][:, 40] == plain["points"][:, 8])
+    assert np.all(broken["points"][:, 40] > plain["points"][:, 40])
+    assert broken["collisions"].sum() == 0

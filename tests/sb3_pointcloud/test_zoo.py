@@ -42,6 +42,19 @@ def test_zoo_train_then_enjoy(algo, tmp_path):
              tmp_path)
         (video,) = (tmp_path / "videos").glob("*.mp4")
         assert video.stat().st_size > 1000
+        # two runs with the same zoo folder name get distinct labels; epsilon labels the models only
+        import json
+        import shutil
+
+        other = tmp_path / "other" / algo / "SearchCoverage-v0_1"
+        shutil.copytree(run, other)
+        _cli(["evaluate", "--agents", "random", str(run / "SearchCoverage-v0.zip"), str(other / "SearchCoverage-v0.zip"),
+              "--epsilon", "0.5", "--episodes", "2", "--steps", "5", "--out", "ev", "--no-progress",
+              "--env-kwargs", *TINY[3:]], tmp_path)
+        agents = json.loads((tmp_path / "ev" / "summary.json").read_text())["agents"]
+        assert sorted(agents) == ["logs/masked_dqn/SearchCoverage-v0_1/SearchCoverage-v0 (eps=0.5)",
+                                  "other/masked_dqn/SearchCoverage-v0_1/SearchCoverage-v0 (eps=0.5)", "random"]
+        assert all(a["collisions"] == 0 for a in agents.values())
 
 
 @pytest.mark.slow
