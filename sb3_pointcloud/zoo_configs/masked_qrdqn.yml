@@ -2,6 +2,10 @@
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
   n_timesteps: !!float 1.5e5
+  # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65). The zoo
+  # replaces this whole dict when --env-kwargs is given, so add max_episode_steps:100 there too.
+  env_kwargs:
+    max_episode_steps: 100
   env_wrapper:
     - sb3_pointcloud.wrappers.CollisionFreeWrapper:
         on_illegal: collide
