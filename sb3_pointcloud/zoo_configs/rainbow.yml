@@ -21,7 +21,9 @@ SearchCoverage-v0: &cpu
   buffer_size: 100000
   learning_starts: 5000
   batch_size: 32
-  gamma: 0.99
+  # 0.95: the same level late, much faster early (masked training evals at 10k / 50k / mean of
+  # 110k-150k: 240 / 260 / 305 with 0.95, 57 / 212 / 303 with 0.99; README "The main job")
+  gamma: 0.95
   train_freq: 4
   gradient_steps: 1
   target_update_interval: 2000
