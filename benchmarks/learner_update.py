@@ -11,6 +11,7 @@ configurations; the naive public-style reference (benchmarks/naive_pct.py) in th
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import json
 import os
@@ -27,7 +28,7 @@ from naive_pct import NaivePCT  # noqa: E402
 
 from envs.search_coverage import SearchCoverageEnv  # noqa: E402
 from sb3_pointcloud.algorithms import categorical_projection  # noqa: E402
-from sb3_pointcloud.extractor import CPU_PRESET, PointCloudExtractor, shared_neighbours  # noqa: E402
+from sb3_pointcloud.extractor import CPU_PRESET, PointCloudExtractor  # noqa: E402
 from sb3_pointcloud.policies import DuelingHead  # noqa: E402
 
 B, N_ATOMS, V_MIN, V_MAX, GAMMA = 32, 51, 0.0, 415.0, 0.99
@@ -76,10 +77,12 @@ class Ours(th.nn.Module):
 
 def make_update(online, target, support, share_knn: bool):
     opt = th.optim.Adam(online.parameters(), lr=6.25e-5, eps=1.5e-4)
+    if share_knn:  # as a policy does: one neighbour cache for the online and the target extractor
+        target.ex.neighbour_cache = online.ex.neighbour_cache
 
     def update(obs, next_obs, actions, rewards, dones):
         with th.no_grad():
-            ctx = shared_neighbours() if share_knn else _null()
+            ctx = online.ex.neighbour_cache.active() if share_knn else contextlib.nullcontext()
             with ctx:
                 next_a = (online(next_obs).softmax(-1) * support).sum(-1).argmax(1)  # (B,)
                 next_p = target(next_obs).softmax(-1)[th.arange(B), next_a]  # (B, Z)
@@ -93,14 +96,6 @@ def make_update(online, target, support, share_knn: bool):
         return float(loss.detach())
 
     return update
-
-
-class _null:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        return False
 
 
 def time_updates(update, batches, n: int) -> float:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from envs.search_coverage import SearchCoverageEnv

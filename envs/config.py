@@ -11,10 +11,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-# Class ids, shared by the sensor, the map and the observation.
-WALL, FLOOR, TARGET, OBSTACLE = 0, 1, 2, 3
-CLASS_NAMES = ("wall", "floor", "target", "obstacle")
-N_CLASSES = len(CLASS_NAMES)
+from .contract import CLASSES, FLOOR, N_MAP_CLASSES, OBSTACLE, TARGET, WALL  # noqa: F401 (re-exported)
+
+# The voxel map's class ids (from the observation contract, which adds the episode's trail).
+CLASS_NAMES = CLASSES[:N_MAP_CLASSES]
+N_CLASSES = N_MAP_CLASSES
 # Classes filtered at the background voxel size; TARGET uses the target voxel size.
 BACKGROUND_CLASSES = (WALL, FLOOR, OBSTACLE)
 
@@ -156,13 +157,40 @@ class RewardConfig:
 
 
 @dataclass(frozen=True)
+class MemoryConfig:
+    """Optional episode memory in the observation (both off: the paper's observation)."""
+
+    trail: bool = False  # visited cells become points of class "trail" with a recency feature
+    trail_decay: float = 0.95  # recency of a cell = decay ** (steps since its last visit)
+    trail_points: int = 64  # at most this many trail rows, the most recent visits kept
+    time_feature: bool = False  # the agent row carries the fraction of the episode left
+    time_horizon: int | None = None  # episode length for time_left; None: max_episode_steps
+
+    def __post_init__(self) -> None:
+        for name in ("trail", "time_feature"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if not isinstance(self.trail_decay, (int, float)) or not 0.0 < self.trail_decay <= 1.0:
+            raise ValueError(f"trail_decay must lie in (0, 1], got {self.trail_decay!r}")
+        _int_at_least("trail_points", self.trail_points, 1)
+        if self.time_horizon is not None:
+            _int_at_least("time_horizon", self.time_horizon, 1)
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     scene: SceneConfig = field(default_factory=SceneConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
     map: MapConfig = field(default_factory=MapConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
     max_episode_steps: int | None = 65  # None: no limit of its own (a TimeLimit wrapper decides)
 
     def __post_init__(self) -> None:
         if self.max_episode_steps is not None:
             _int_at_least("max_episode_steps", self.max_episode_steps, 1)
+        if self.memory.time_feature and self.memory.time_horizon is None and self.max_episode_steps is None:
+            raise ValueError(
+                "time_feature=True needs the episode length: pass time_horizon=N (gym.make's max_episode_steps "
+                "goes to its TimeLimit wrapper and never reaches the env), or max_episode_steps=N to the env itself"
+            )

@@ -8,14 +8,15 @@ Headings are 0..3 in quarter turns counter-clockwise from +x.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
+from . import contract
 from .config import SceneConfig
 
 # Unit steps for headings 0..3 (counter-clockwise quarter turns from +x).
-HEADING_STEPS = np.array([(1, 0), (0, 1), (-1, 0), (0, -1)], dtype=np.int64)
+HEADING_STEPS = np.array(contract.HEADING_STEPS, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,7 @@ def _multi_room() -> np.ndarray:
     return walls
 
 
-@lru_cache(maxsize=None)
+@cache
 def _static(name: str, wall_height: float) -> StaticScene:
     walls = _multi_room() if name == "multi_room" else _one_room()
     free = ~walls

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium as gym
@@ -11,35 +10,30 @@ from gymnasium import spaces
 
 from .config import (
     FLOOR,
-    N_CLASSES,
     OBSTACLE,
     TARGET,
     WALL,
     EnvConfig,
     MapConfig,
+    MemoryConfig,
     RewardConfig,
     SceneConfig,
     SensorConfig,
 )
-from .scene import HEADING_STEPS, Layout, check_capacity, layout_from_options, occupancy, sample_layout, static_scene
+from .contract import (
+    ACTION_MASK_KEY,
+    ACTION_NAMES,
+    N_ACTIONS,
+    TRAIL,
+    ObsLayout,
+    heading_vector,
+    next_pose,
+    to_normalised,
+)
+from .scene import Layout, check_capacity, layout_from_options, occupancy, sample_layout, static_scene
 from .sensor import DepthCamera
 from .view import ViewModel
 from .voxel_map import VoxelMap, background_keys_of_cells, fps_order
-
-ACTIONS = ("forward", "backward", "left", "right", "rotate_cw", "rotate_ccw")
-FORWARD, BACKWARD, LEFT, RIGHT, ROTATE_CW, ROTATE_CCW = range(6)
-# Heading offset (quarter turns, counter-clockwise) of each move action's direction.
-_MOVE_OFFSET = {FORWARD: 0, BACKWARD: 2, LEFT: 1, RIGHT: 3}
-
-# Observation channels.
-XYZ = slice(0, 3)
-COS, SIN = 3, 4
-ONEHOT = slice(5, 10)  # agent, wall, floor, target, obstacle
-AGENT_CH = 5
-CLASS_CH = {WALL: 6, FLOOR: 7, TARGET: 8, OBSTACLE: 9}
-VALID = 10
-N_CHANNELS = 11
-_CLASS_CH_OF = np.array([CLASS_CH[c] for c in range(N_CLASSES)])  # class id -> one-hot channel
 
 _DEFAULT_OBSTACLES = {"one_room": 0, "multi_room": 0, "clutter": 3}
 
@@ -69,7 +63,8 @@ class SearchCoverageEnv(gym.Env):
     actions are legal now; ``peek(a)`` says what reward ``a`` would give now.
 
     ## Observation Space
-    ``Box(-1, 1, (1 + max_points, 11), float32)``. Channels:
+    ``Box(-1, 1, (1 + max_points, C), float32)``, the layout of :class:`envs.contract.ObsLayout`.
+    The paper's observation has C = 11 channels:
     ``x, y, z, cos, sin, is_agent, is_wall, is_floor, is_target, is_obstacle, valid``.
 
     - Row 0 is the agent: its position (at sensor height), its heading as cos/sin.
@@ -80,6 +75,16 @@ class SearchCoverageEnv(gym.Env):
 
     Coordinates are centred on the grid and divided by half its longer side:
     ``x' = (x - nx/2) / s``, ``y' = (y - ny/2) / s``, ``z' = z / s`` with ``s = max(nx, ny) / 2``.
+
+    Episode memory (off by default), each option a new channel:
+
+    - ``trail=True``: the cells visited in this episode become points of class ``trail`` at
+      floor level (the cell centre), channel ``is_trail``, with the channel ``visits`` set to
+      their recency, ``trail_decay ** (steps since the last visit)`` (1 = the current cell).
+      The newest ``trail_points`` visits are kept; their rows are reserved, and the map fills
+      the rest with its own drop order (walls, then clutter, floor, targets, newest first).
+    - ``time_feature=True``: the agent row's ``time_left`` is ``1 - t / T`` (Pardo et al. 2018),
+      T = ``time_horizon``, else the env's own ``max_episode_steps``.
 
     ## Rewards
     ``r_t = target_weight * (|T_{t+1}| - |T_t|) + floor_weight * (|F_{t+1}| - |F_t|)``: new
@@ -100,6 +105,19 @@ class SearchCoverageEnv(gym.Env):
       ``gym.make(id, max_episode_steps=100)`` keeps that argument for the wrapper and never
       passes it to the env; a directly built env truncates itself (``None``: never).
 
+    ## Heights
+    The paper gives none; chosen here: walls 0.85 cells (one 0.88 background voxel layer),
+    cylinders 3.3 cells tall and 0.4 across (as in the paper), the sensor level at 1.6 cells
+    (it sees the floor from 4.06 cells out, the top of a cylinder from 5). Full-coverage
+    counts are in ``docs/results.md`` (``scripts/calibrate.py``).
+
+    ## Speed
+    The static view of each grid pose (walls and floor never move) is cast once per process
+    and kept in ``envs.view.STATIC_VIEWS`` (one table per scene and sensor configuration, at
+    most 8 tables). Per step only the rays in the image rectangles of the objects are cast,
+    and the static hits they hide are taken back out, so the result is exactly the full cast.
+    With ``depth_noise`` or ``dropout`` every ray is cast every step.
+
     ## Registered Configurations
     - ``SearchCoverage-v0``: the paper's 13 x 13 room with 2 targets.
     - ``SearchCoverage-MultiRoom-v0``: four 7 x 7 rooms joined by doorways (17 x 17), 3
@@ -109,8 +127,9 @@ class SearchCoverageEnv(gym.Env):
 
     ## Info
     ``targets_found``, ``floor_found``, ``walls_found``, ``obstacles_found`` (voxel counts),
-    ``n_points`` (exported rows), ``dropped_points``, ``collided``, ``pose`` and
-    ``first_target_step`` (the step of the first target voxel, -1 before it).
+    ``n_points`` (exported rows), ``dropped_points``, ``collided``, ``pose``,
+    ``first_target_step`` (the step of the first target voxel, -1 before it) and
+    ``action_mask`` (int8 (6,), the legal actions of the returned observation).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -135,6 +154,11 @@ class SearchCoverageEnv(gym.Env):
         max_points: int = 512,
         max_episode_steps: int | None = 65,
         collision_reward: float = 0.0,
+        trail: bool = False,
+        trail_decay: float = 0.95,
+        trail_points: int = 64,
+        time_feature: bool = False,
+        time_horizon: int | None = None,
         render_mode: str | None = None,
     ) -> None:
         if n_obstacles is None:
@@ -159,6 +183,8 @@ class SearchCoverageEnv(gym.Env):
             ),
             map=MapConfig(background_voxel=background_voxel, target_voxel=target_voxel, max_points=max_points),
             reward=RewardConfig(collision_reward=collision_reward),
+            memory=MemoryConfig(trail=trail, trail_decay=trail_decay, trail_points=trail_points,
+                                time_feature=time_feature, time_horizon=time_horizon),
             max_episode_steps=max_episode_steps,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -172,17 +198,19 @@ class SearchCoverageEnv(gym.Env):
         self.map = VoxelMap((nx, ny, z_top), cfg.map)
         floor_cells = np.argwhere(~self.static.walls)
         n_floor = len(background_keys_of_cells(self.map, floor_cells, FLOOR))
-        if max_points < n_floor:
+        reserved = trail_points if trail else 0
+        if max_points - reserved < n_floor:
             raise ValueError(
                 f"max_points={max_points} is too small for scene {scene!r}: its floor alone has {n_floor} "
-                f"voxels of {background_voxel} cells"
+                f"voxels of {background_voxel} cells" + (f", and the trail reserves {reserved} rows" if reserved else "")
             )
+        self.layout_spec = ObsLayout(trail=trail, time_feature=time_feature)
         self.camera = DepthCamera(cfg.sensor)
         self.view = ViewModel(self.camera, self.static, cfg.scene, self.map)
-        self._scale = max(nx, ny) / 2.0
-        self._centre = np.array([nx / 2.0, ny / 2.0, 0.0])
-        self.action_space = spaces.Discrete(len(ACTIONS))
-        self.observation_space = spaces.Box(-1.0, 1.0, shape=(1 + max_points, N_CHANNELS), dtype=np.float32)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.observation_space = spaces.Box(
+            -1.0, 1.0, shape=(1 + max_points, self.layout_spec.n_channels), dtype=np.float32
+        )
         self._layout: Layout | None = None
         self._blocked = self.static.walls
         self._pose = (1, 1, 0)
@@ -192,6 +220,7 @@ class SearchCoverageEnv(gym.Env):
         self._first_target_step = -1
         self._last_export: tuple[np.ndarray, np.ndarray, int] | None = None
         self._peek_memo: dict[tuple[int, int, int], np.ndarray] = {}
+        self._visits: dict[tuple[int, int], int] = {}  # cell -> step of its last visit (trail)
         self.trajectory: list[tuple[int, int, int]] = []
 
     # ----------------------------------------------------------------------------- API
@@ -209,6 +238,7 @@ class SearchCoverageEnv(gym.Env):
         self._done = False
         self._first_target_step = -1
         self.trajectory = [self._pose]
+        self._visits = {self._pose[:2]: 0}
         self._scan_seed = int(self.np_random.integers(2**63))
         self._scan_into_map(self._pose)
         if self.map.counts[TARGET] > 0:
@@ -228,6 +258,7 @@ class SearchCoverageEnv(gym.Env):
         else:
             self._pose = pose
             self.trajectory.append(pose)
+            self._visits[pose[:2]] = self._t
             reward = self._reward(self._scan_into_map(pose))
             terminated = False
             if self._first_target_step < 0 and self.map.counts[TARGET] > 0:
@@ -240,7 +271,7 @@ class SearchCoverageEnv(gym.Env):
     def action_masks(self) -> np.ndarray:
         """(6,) bool, True where the action is legal now."""
         self._require_reset("action_masks")
-        return np.array([self._next_pose(a) is not None for a in range(len(ACTIONS))], dtype=bool)
+        return np.array([self._next_pose(a) is not None for a in range(N_ACTIONS)], dtype=bool)
 
     def peek(self, action) -> float:
         """The reward that ``step(action)`` would return now, changing nothing."""
@@ -308,8 +339,8 @@ class SearchCoverageEnv(gym.Env):
             a = int(arr.reshape(()))
         except (TypeError, ValueError):
             ok = False
-        if not ok or not 0 <= a < len(ACTIONS):
-            raise ValueError(f"action must be an integer in [0, {len(ACTIONS)}) ({', '.join(ACTIONS)}), got {action!r}")
+        if not ok or not 0 <= a < N_ACTIONS:
+            raise ValueError(f"action must be an integer in [0, {N_ACTIONS}) ({', '.join(ACTION_NAMES)}), got {action!r}")
         return a
 
     def _require_reset(self, what: str) -> None:
@@ -317,17 +348,12 @@ class SearchCoverageEnv(gym.Env):
             raise RuntimeError(f"{what}() needs a layout: call reset() first")
 
     def _next_pose(self, a: int) -> tuple[int, int, int] | None:
-        x, y, h = self._pose
-        if a == ROTATE_CW:
-            return (x, y, (h - 1) % 4)
-        if a == ROTATE_CCW:
-            return (x, y, (h + 1) % 4)
-        dx, dy = HEADING_STEPS[(h + _MOVE_OFFSET[a]) % 4]
-        u, v = x + int(dx), y + int(dy)
+        pose = next_pose(self._pose, a)
+        u, v = pose[:2]
         nx, ny = self._blocked.shape
         if not (0 <= u < nx and 0 <= v < ny) or self._blocked[u, v]:
             return None
-        return (u, v, h)
+        return pose
 
     def _scan_rng(self) -> np.random.Generator | None:
         # Noise is drawn from a per-scan seed so that peek(a) and step(a) see the same scan.
@@ -346,43 +372,72 @@ class SearchCoverageEnv(gym.Env):
 
     def _agent_xyz(self) -> np.ndarray:
         x, y, _ = self._pose
-        return (np.array([x + 0.5, y + 0.5, self.config.sensor.height]) - self._centre) / self._scale
+        return to_normalised((x + 0.5, y + 0.5, self.config.sensor.height), self.grid_shape)
+
+    def _trail_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The most recent visited cells (at most ``trail_points``): floor-level points (n, 3)
+        in world cells, and their recency decay ** (steps since the last visit)."""
+        mem = self.config.memory
+        if not mem.trail:
+            return np.zeros((0, 3)), np.zeros(0)
+        recent = sorted(self._visits.items(), key=lambda kv: -kv[1])[: mem.trail_points]
+        cells = np.array([c for c, _ in recent], dtype=np.float64).reshape(-1, 2)
+        age = self._t - np.array([t for _, t in recent], dtype=np.float64)
+        pts = np.concatenate([cells + 0.5, np.zeros((len(cells), 1))], axis=1)
+        return pts, mem.trail_decay**age
 
     def _export(self):
         if self._last_export is None:
-            self._last_export = self.map.export()
+            trail_pts, recency = self._trail_rows()
+            # The trail's rows are reserved first: the map keeps its own drop order in the rest.
+            pts, cls, dropped = self.map.export(self.config.map.max_points - len(trail_pts))
+            self._last_export = (pts, cls, dropped, trail_pts, recency)
         return self._last_export
 
+    def _time_left(self) -> float:
+        mem = self.config.memory
+        horizon = mem.time_horizon if mem.time_horizon is not None else self.config.max_episode_steps
+        return float(np.clip(1.0 - self._t / horizon, 0.0, 1.0))
+
     def _observation(self) -> np.ndarray:
-        pts, cls, _ = self._export()
-        n = len(pts)
+        lay = self.layout_spec
+        pts, cls, _, trail_pts, recency = self._export()
+        n_map, n = len(pts), len(pts) + len(trail_pts)
         obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         xyz = np.empty((n + 1, 3), dtype=np.float32)
         xyz[0] = self._agent_xyz()
-        xyz[1:] = (pts - self._centre) / self._scale
+        xyz[1 : n_map + 1] = to_normalised(pts, self.grid_shape)
+        xyz[n_map + 1 :] = to_normalised(trail_pts, self.grid_shape)
         order = fps_order(xyz)  # order[0] == 0, the agent
-        rows = order[1:] - 1
-        obs[: n + 1, XYZ] = xyz[order]
-        h = self._pose[2]
-        obs[0, COS], obs[0, SIN] = math.cos(h * math.pi / 2), math.sin(h * math.pi / 2)
-        obs[0, AGENT_CH] = 1.0
-        obs[1 + np.arange(n), _CLASS_CH_OF[cls[rows]]] = 1.0
-        obs[: n + 1, VALID] = 1.0
+        obs[: n + 1, lay.xyz] = xyz[order]
+        obs[0, lay.heading] = heading_vector(self._pose[2])
+        obs[0, lay.index("is_agent")] = 1.0
+        if lay.time_feature:
+            obs[0, lay.index("time_left")] = self._time_left()
+        rows = order[1:] - 1  # source row of each point, map rows first, then the trail's
+        all_cls = np.concatenate([cls, np.full(len(trail_pts), TRAIL)]).astype(np.int64)
+        obs[1 + np.arange(n), lay.index("is_agent") + 1 + all_cls[rows]] = 1.0
+        if lay.trail:
+            obs[1 + np.arange(n), lay.index("visits")] = np.concatenate([np.zeros(n_map), recency])[rows]
+        obs[: n + 1, lay.valid] = 1.0
         return obs
 
     def _info(self, collided: bool) -> dict[str, Any]:
-        pts, _, dropped = self._export()
+        pts, _, dropped, trail_pts, _ = self._export()
         c = self.map.counts
         return {
             "targets_found": int(c[TARGET]),
             "floor_found": int(c[FLOOR]),
             "walls_found": int(c[WALL]),
             "obstacles_found": int(c[OBSTACLE]),
-            "n_points": len(pts),
+            "n_points": len(pts) + len(trail_pts),
             "dropped_points": int(dropped),
             "collided": bool(collided),
             "pose": tuple(int(v) for v in self._pose),
             "first_target_step": int(self._first_target_step),
+            # Gymnasium's convention (Taxi): the legal actions of the observation returned with
+            # this info, so the mask of a final observation survives a VecEnv's auto-reset.
+            ACTION_MASK_KEY: self.action_masks().astype(np.int8),
         }
 
     # ----------------------------------------------------------------------------- render

@@ -13,6 +13,8 @@ Two paths give the same voxels:
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 
 from .config import OBSTACLE, TARGET, SceneConfig, SensorConfig
@@ -20,9 +22,39 @@ from .scene import Layout, StaticScene
 from .sensor import DepthCamera, apply_noise, cast_boxes, cast_cylinders, cast_dynamic, cast_static
 from .voxel_map import VoxelMap
 
-# Static views shared by all envs in a process: (geometry, sensor, voxel sizes, pose) -> view.
-_STATIC_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-_CACHE_LIMIT = 20_000
+
+class StaticViewCache:
+    """The static views of grid poses, one table per scene and sensor configuration.
+
+    Envs of the same configuration in one process (a VecEnv's, or one env over many episodes)
+    share one table, so each pose is cast once. A table holds at most one view per grid pose
+    (4 headings x the free cells: 484 for the paper's room, a few MB), and at most
+    ``max_configs`` tables are kept, the least recently used dropped first, so a process that
+    sweeps sensor settings does not grow without bound. Views are read-only arrays.
+    """
+
+    def __init__(self, max_configs: int = 8) -> None:
+        self.max_configs = max_configs
+        self._tables: OrderedDict[tuple, dict] = OrderedDict()
+
+    def table(self, config_key: tuple) -> dict:
+        """The pose -> view table of one configuration (made on first use)."""
+        t = self._tables.get(config_key)
+        if t is None:
+            t = self._tables[config_key] = {}
+            while len(self._tables) > self.max_configs:
+                self._tables.popitem(last=False)
+        self._tables.move_to_end(config_key)
+        return t
+
+    def clear(self) -> None:
+        self._tables.clear()
+
+    def __len__(self) -> int:
+        return len(self._tables)
+
+
+STATIC_VIEWS = StaticViewCache()
 
 
 def _distinct_mean(keys: np.ndarray, points: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -50,8 +82,9 @@ class ViewModel:
             [static.wall_boxes[:, 2:], np.full((len(static.wall_boxes), 1), static.wall_height)], 1
         )
         s: SensorConfig = camera.cfg
-        self._cache_prefix = (static.key, s.fov, s.resolution, s.min_range, s.max_range, s.height, s.pitch,
-                              vmap.cfg.background_voxel, vmap.cfg.target_voxel)
+        self._static_views = STATIC_VIEWS.table(
+            (static.key, s.fov, s.resolution, s.min_range, s.max_range, s.height, s.pitch,
+             vmap.cfg.background_voxel, vmap.cfg.target_voxel))
         self.set_layout(Layout(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), (1, 1, 0)))
 
     def set_layout(self, layout: Layout) -> None:
@@ -100,8 +133,8 @@ class ViewModel:
         return ukeys, sums / counts[:, None]
 
     def _static_view(self, pose: tuple[int, int, int]):
-        key = self._cache_prefix + tuple(pose)
-        view = _STATIC_CACHE.get(key)
+        key = tuple(pose)
+        view = self._static_views.get(key)
         if view is None:
             x, y, heading = pose
             origin = self.camera.origin(x, y)
@@ -110,9 +143,7 @@ class ViewModel:
             view = _distinct_mean(*self._points(origin, dirs, t, cls), self.vmap.n_keys)
             for arr in view:
                 arr.setflags(write=False)
-            if len(_STATIC_CACHE) >= _CACHE_LIMIT:
-                _STATIC_CACHE.clear()
-            _STATIC_CACHE[key] = view
+            self._static_views[key] = view
         return view
 
     def scan(self, pose: tuple[int, int, int], rng: np.random.Generator | None = None):

@@ -10,4 +10,7 @@ from .extractor import PointCloudExtractor
 from .policies import C51Policy, DuelingDQNPolicy, DuelingQRDQNPolicy
 from .wrappers import CollisionFreeWrapper
 
-__all__ = ["MaskedDQN", "MaskedQRDQN", "Rainbow", "PointCloudReplayBuffer", "CollisionFreeWrapper", "ArchSpec", "PAPER_ARCHS", "PointCloudExtractor", "DuelingDQNPolicy", "DuelingQRDQNPolicy", "C51Policy"]
+__all__ = [
+    "MaskedDQN", "MaskedQRDQN", "Rainbow", "PointCloudReplayBuffer", "CollisionFreeWrapper", "ArchSpec", "PAPER_ARCHS",
+    "PointCloudExtractor", "DuelingDQNPolicy", "DuelingQRDQNPolicy", "C51Policy",
+]

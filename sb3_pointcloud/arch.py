@@ -35,7 +35,7 @@ class ArchSpec:
         return self.mode + "".join(f"s{s}" for s in self.samples) + f"h{self.heads}"
 
     @classmethod
-    def parse(cls, text: str) -> "ArchSpec":
+    def parse(cls, text: str) -> ArchSpec:
         if isinstance(text, ArchSpec):
             return text
         if not isinstance(text, str) or not text:

@@ -24,11 +24,9 @@ from collections import deque
 
 import numpy as np
 
-FORWARD, BACKWARD, LEFT, RIGHT, ROTATE_CW, ROTATE_CCW = range(6)
-_STEPS = ((1, 0), (0, 1), (-1, 0), (0, -1))  # heading 0..3
-_MOVE_OFFSET = {FORWARD: 0, BACKWARD: 2, LEFT: 1, RIGHT: 3}
-# Observation channels (the env's documented layout).
-_XYZ, _WALL, _FLOOR, _TARGET, _OBSTACLE, _VALID = slice(0, 3), 6, 7, 8, 9, 10
+from envs.contract import FLOOR, HEADING_STEPS, MOVES, Action, ObsLayout, next_pose
+
+ROTATE_CCW = Action.ROTATE_CCW
 
 
 def _attr(env, name):
@@ -56,16 +54,6 @@ class Baseline:
                 raise ValueError(f"{type(self).__name__} acts in one env; got a batch of {len(obs)} observations")
             return np.array([self.act(obs[0])]), state
         return np.array(self.act(obs)), state
-
-
-def _next_pose(pose, a):
-    x, y, h = pose
-    if a == ROTATE_CW:
-        return (x, y, (h - 1) % 4)
-    if a == ROTATE_CCW:
-        return (x, y, (h + 1) % 4)
-    dx, dy = _STEPS[(h + _MOVE_OFFSET[a]) % 4]
-    return (x + dx, y + dy, h)
 
 
 class GreedyOracle(Baseline):
@@ -109,7 +97,7 @@ class Lookahead(Baseline):
             poses, pose = {start}, start
             ok = True
             for a in seq:
-                pose = _next_pose(pose, a)
+                pose = next_pose(pose, a)
                 if pose in poses:  # revisits add nothing a shorter path would not
                     ok = False
                     break
@@ -136,19 +124,16 @@ class _Navigator(Baseline):
         self.visited: set[tuple[int, int]] = set()
 
     def _world(self, obs):
-        nx, ny = _attr(self.env, "grid_shape")
-        s = max(nx, ny) / 2.0
-        valid = obs[:, _VALID] > 0.5
-        xyz = obs[valid, _XYZ] * s + np.array([nx / 2.0, ny / 2.0, 0.0])
-        return xyz, obs[valid], (nx, ny)
+        """World xyz (n, 3) and class ids (n,) of the observation's points."""
+        return ObsLayout.from_shape(obs.shape).world_points(obs, _attr(self.env, "grid_shape"))
 
     def _learn(self, obs) -> tuple[int, int]:
         pose = _attr(self.env, "pose")
         self.visited.add(pose[:2])
         mask = _attr(self.env, "action_masks")()
-        for a in (FORWARD, BACKWARD, LEFT, RIGHT):
+        for a in MOVES:
             if not mask[a]:
-                self.blocked.add(_next_pose(pose, a)[:2])
+                self.blocked.add(next_pose(pose, a)[:2])
         return _attr(self.env, "grid_shape")
 
     def _bfs(self, start, goal_test, shape):
@@ -163,7 +148,7 @@ class _Navigator(Baseline):
                     pose = prev[pose][0]
                 return prev[pose][1]
             for a in range(6):
-                nxt = _next_pose(pose, a)
+                nxt = next_pose(pose, a)
                 x, y = nxt[:2]
                 if not (0 < x < nx - 1 and 0 < y < ny - 1) or (x, y) in self.blocked or nxt in prev:
                     continue
@@ -175,43 +160,55 @@ class _Navigator(Baseline):
 class Frontier(_Navigator):
     """Nearest unobserved floor cell, by BFS to a pose that has it in view.
 
-    A cell counts as observed when the floor voxel holding its centre is in the cloud.
-
-    :param voxel: the env's background voxel size (0.88)
-    :param view: (near, far) depths at which the floor is in view (4.06 to 5 cells with the
-        default sensor 1.6 cells up, level, 43° tall)
+    A cell counts as observed when the floor voxel holding its centre is in the cloud. The
+    sensor facts (background voxel, depth range, field of view, height and pitch) come from
+    the env it runs on, so changed ``env_kwargs`` change them too.
     """
 
     name = "frontier"
 
-    def __init__(self, env, voxel: float = 0.88, view: tuple[float, float] = (4.1, 5.0), fov: float = 57.0) -> None:
-        self.voxel, self.view, self.half_fov = voxel, view, math.radians(fov) / 2
+    def __init__(self, env) -> None:
+        cfg = env.unwrapped.config
+        self.voxel = cfg.map.background_voxel
+        self.view = floor_view(cfg.sensor)
+        self.half_fov = math.radians(cfg.sensor.fov[0]) / 2
         super().__init__(env)
 
     def act(self, obs):
         shape = self._learn(obs)
         nx, ny = shape
-        xyz, rows, _ = self._world(obs)
-        vox = {tuple(v) for v in np.floor(xyz[rows[:, _FLOOR] > 0, :2] / self.voxel).astype(int).tolist()}
+        xyz, cls = self._world(obs)
+        vox = {tuple(v) for v in np.floor(xyz[cls == FLOOR, :2] / self.voxel).astype(int).tolist()}
         unseen = [(x, y) for x in range(1, nx - 1) for y in range(1, ny - 1)
                   if (x, y) not in self.blocked
                   and (int((x + 0.5) // self.voxel), int((y + 0.5) // self.voxel)) not in vox]
         if not unseen:
-            return ROTATE_CCW
+            return int(ROTATE_CCW)
         cells = np.array(unseen, dtype=np.float64)
         near, far = self.view
         tan = math.tan(self.half_fov)
 
         def sees_unseen(pose):
             x, y, h = pose
-            fx, fy = _STEPS[h]
+            fx, fy = HEADING_STEPS[h]
             d = cells - (x, y)
             depth = d[:, 0] * fx + d[:, 1] * fy
             lateral = np.abs(-d[:, 0] * fy + d[:, 1] * fx)
             return bool(((depth >= near) & (depth <= far) & (lateral <= depth * tan)).any())
 
         a = self._bfs(_attr(self.env, "pose"), sees_unseen, shape)
-        return int(a) if a is not None else ROTATE_CCW
+        return int(a) if a is not None else int(ROTATE_CCW)
+
+
+def floor_view(sensor) -> tuple[float, float]:
+    """(near, far) horizontal distances at which a sensor (an ``envs.config.SensorConfig``) sees
+    the floor: the lower edge of its vertical field of view meets the floor at ``near``; the
+    depth range ends at ``far`` (max_range, along the ray). Default sensor: about (4.06, 5.0).
+    """
+    down = math.radians(sensor.fov[1] / 2 + sensor.pitch)  # the steepest ray, below the horizon
+    near = sensor.height / math.tan(down) if down > 0 else math.inf
+    far = sensor.max_range
+    return (min(near, far), far)
 
 
 class Lawnmower(_Navigator):
@@ -252,7 +249,7 @@ class Lawnmower(_Navigator):
                 self.waypoints.popleft()
                 continue
             return int(a)
-        return ROTATE_CCW
+        return int(ROTATE_CCW)
 
 
 BASELINES = {"greedy": GreedyOracle, "random": RandomLegal, "frontier": Frontier, "lawnmower": Lawnmower}

@@ -1,30 +1,27 @@
-"""Replay for the point-cloud agents: n-step, prioritized, compact, with a side store.
+"""Replay for the point-cloud agents, composed of parts that each do one job.
 
-One buffer, ``PointCloudReplayBuffer``, does what SB3's buffers cannot do together:
-
-- **n-step returns** computed at sampling time, the episode's end and the write head cut into
-  account. The env index of each sample is chosen with the sample (so a priority can belong
-  to it), not redrawn inside ``_get_samples``.
-- **Prioritized replay** (Schaul et al. 2016) on a sum tree, optional: a slot is drawn with
-  probability p_i^alpha / sum p^alpha, new transitions get the largest priority so far, and
-  the importance weights (N P(i))^-beta are divided by the batch's largest. ``beta`` is
-  annealed by the algorithm through :meth:`set_progress`.
-- **Compact observations**: the env's layout (see ``envs.search_coverage``) is stored as
-  int16 coordinates, a uint8 class code per row, and the agent row's heading, about 3.6 KB
-  per observation instead of 22.6 KB of float32 (7.2 KB per transition with next_obs).
-  Decoding is exact to 1/32767 in the coordinates.
-- **A side store of illegal transitions**, (obs, illegal action, collision reward, obs,
+- :class:`ObsStore`: the observations, plain or packed by :class:`ObsCodec` (int16
+  coordinates and scalars, a uint8 class code per row: about a sixth of float32; the bytes are
+  in ``docs/results.md``). The codec reads the layout from :mod:`envs.contract`, so it follows
+  the env's optional channels.
+- :func:`n_step_returns`: n-step returns computed at sampling time, cut at a done, a timeout
+  and the write head.
+- :class:`PrioritizedSampler`: proportional prioritized replay (Schaul et al. 2016) on a
+  :class:`SumTree`, with stratified draws and the β schedule.
+- :class:`SideStore`: the illegal transitions, (obs, illegal action, collision reward, obs,
   done = 1). They never enter the main ring, so they cannot cut an n-step return: a real
-  transition's look-ahead would otherwise hit the injected done (measured: 0.1 with done = 1
-  instead of 2.71 bootstrapped). Batches mix them in proportionally to the counts: the
-  number of side samples in a batch of B is Binomial(B, n_side / (n_side + n_main)). Side
-  samples get weight 1 and are not prioritized. ``side_fraction`` fixes the share instead
-  (Rainbow's default is 0: see :mod:`sb3_pointcloud.algorithms.rainbow`).
+  transition's look-ahead would otherwise hit the injected done.
+
+:class:`PointCloudReplayBuffer` puts them together behind SB3's ``ReplayBuffer`` interface. It
+also keeps the next observation's action mask with every transition (bit-packed, one byte for
+up to 8 actions), read from ``info["action_mask"]``, so that TD targets can bootstrap from
+legal actions only. Batches are :class:`Samples`.
 """
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -32,14 +29,20 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
-# The env's observation channels (kept here so the agent needs nothing from envs/).
-_XYZ, _HEAD, _ONEHOT, _VALID = slice(0, 3), slice(3, 5), slice(5, 10), 10
-_N_CHANNELS = 11
+from envs.contract import ACTION_MASK_KEY, ObsLayout
+
 _Q = 32767.0
 
 
-class Samples(NamedTuple):
-    """SB3's ReplayBufferSamples fields, plus importance weights and tree indices."""
+@dataclass
+class Samples:
+    """SB3's ReplayBufferSamples fields, plus what n-step, PER and masked targets need.
+
+    :param discounts: (B, 1) gamma ** (steps until the bootstrap)
+    :param weights: (B, 1) importance weights, all ones without PER
+    :param indices: (B,) flat slots of the main ring, -1 for side-store samples
+    :param next_action_masks: (B, A) bool, the legal actions at ``next_observations``
+    """
 
     observations: th.Tensor
     actions: th.Tensor
@@ -47,52 +50,135 @@ class Samples(NamedTuple):
     dones: th.Tensor
     rewards: th.Tensor
     discounts: th.Tensor | None = None
-    weights: th.Tensor | None = None  # (B, 1), all ones without PER
-    indices: np.ndarray | None = None  # (B,) flat slots, -1 for side-store samples
+    weights: th.Tensor | None = None
+    indices: np.ndarray | None = None
+    next_action_masks: th.Tensor | None = None
 
 
+# ----------------------------------------------------------------------------- observations
 class ObsCodec:
-    """Lossless-enough packing of the (1 + max_points, 11) point-cloud observation."""
+    """Packing of a point-cloud observation (N, C) of the :class:`envs.contract.ObsLayout`.
+
+    xyz and the continuous channels go to int16 (exact to 1/32767), the one-hot class and the
+    validity to one uint8 code per row (0 = padding, 1 + the one-hot index otherwise).
+    """
 
     def __init__(self, observation_space: spaces.Box) -> None:
         shape = observation_space.shape
-        if len(shape) != 2 or shape[1] != _N_CHANNELS:
+        try:
+            self.layout = ObsLayout.from_shape(shape)
+        except ValueError as err:
             raise ValueError(
-                f"compress=True needs the SearchCoverage layout (N, {_N_CHANNELS}), got observation shape {shape}; "
-                "pass compress=False for other observations"
-            )
-        self.rows = shape[0]
+                f"compress=True needs the SearchCoverage layout (N, C) of envs.contract, got observation shape "
+                f"{shape} ({err}); pass compress=False for other observations"
+            ) from None
+        self.rows, self.n_channels = shape
+        lay = self.layout
+        self._agent = list(lay.agent_scalars)
+        self._row = list(lay.row_scalars)
+        self._onehot = lay.onehot
+        self._eye = np.eye(self._onehot.stop - self._onehot.start, dtype=np.float32)
 
     def empty(self, lead: tuple[int, ...]) -> dict[str, np.ndarray]:
-        return {
+        out = {
             "xyz": np.zeros((*lead, self.rows, 3), dtype=np.int16),
             "code": np.zeros((*lead, self.rows), dtype=np.uint8),
-            "head": np.zeros((*lead, 2), dtype=np.int16),
+            "agent": np.zeros((*lead, len(self._agent)), dtype=np.int16),
         }
+        if self._row:
+            out["row"] = np.zeros((*lead, self.rows, len(self._row)), dtype=np.int16)
+        return out
 
-    @staticmethod
-    def encode(obs: np.ndarray) -> dict[str, np.ndarray]:
-        """(..., N, 11) float -> packed arrays; code 0 = padding, 1 + class index otherwise."""
-        valid = obs[..., _VALID] > 0.5
-        code = np.where(valid, 1 + obs[..., _ONEHOT].argmax(-1), 0).astype(np.uint8)
-        return {
-            "xyz": np.round(np.clip(obs[..., _XYZ], -1, 1) * _Q).astype(np.int16),
+    def encode(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        """(..., N, C) float -> packed arrays."""
+        lay = self.layout
+        valid = obs[..., lay.valid] > 0.5
+        code = np.where(valid, 1 + obs[..., self._onehot].argmax(-1), 0).astype(np.uint8)
+        out = {
+            "xyz": _quantise(obs[..., lay.xyz]),
             "code": code,
-            "head": np.round(np.clip(obs[..., 0, _HEAD], -1, 1) * _Q).astype(np.int16),
+            "agent": _quantise(obs[..., 0, self._agent]),
         }
+        if self._row:
+            out["row"] = _quantise(obs[..., self._row])
+        return out
 
-    def decode(self, packed: dict[str, np.ndarray]) -> np.ndarray:
+    def decode(self, packed: dict[str, np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
+        """Packed arrays -> (..., N, C) float32 (into ``out`` when given)."""
+        lay = self.layout
         code = packed["code"]
-        out = np.zeros((*code.shape, _N_CHANNELS), dtype=np.float32)
+        if out is None:
+            out = np.zeros((*code.shape, self.n_channels), dtype=np.float32)
+        else:
+            out[...] = 0.0
         valid = code > 0
-        out[..., _XYZ] = packed["xyz"].astype(np.float32) / _Q
-        out[..., 0, _HEAD] = packed["head"].astype(np.float32) / _Q
-        onehot = np.eye(5, dtype=np.float32)[np.maximum(code.astype(np.int64) - 1, 0)]
-        out[..., _ONEHOT] = onehot * valid[..., None]
-        out[..., _VALID] = valid
+        out[..., lay.xyz] = packed["xyz"].astype(np.float32) / _Q
+        out[..., 0, self._agent] = packed["agent"].astype(np.float32) / _Q
+        if self._row:
+            out[..., self._row] = packed["row"].astype(np.float32) / _Q
+        out[..., self._onehot] = self._eye[np.maximum(code.astype(np.int64) - 1, 0)] * valid[..., None]
+        out[..., lay.valid] = valid
         return out
 
 
+def _quantise(x: np.ndarray) -> np.ndarray:
+    return np.round(np.clip(x, -1, 1) * _Q).astype(np.int16)
+
+
+class ObsStore:
+    """Observations at slots of a ring with leading shape ``lead``, plain or packed."""
+
+    def __init__(self, observation_space: spaces.Space, lead: tuple[int, ...], compress: bool) -> None:
+        self.codec = ObsCodec(observation_space) if compress else None
+        if self.codec is not None:
+            self.data: Any = self.codec.empty(lead)
+        else:
+            self.data = np.zeros((*lead, *observation_space.shape), dtype=observation_space.dtype)
+
+    def put(self, idx, obs: np.ndarray) -> None:
+        if self.codec is None:
+            self.data[idx] = obs
+        else:
+            for k, v in self.codec.encode(obs).items():
+                self.data[k][idx] = v
+
+    def take(self, idx) -> np.ndarray:
+        if self.codec is None:
+            return self.data[idx]
+        return self.codec.decode({k: v[idx] for k, v in self.data.items()})
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.data.values()) if self.codec is not None else self.data.nbytes
+
+
+# ----------------------------------------------------------------------------- n-step
+def n_step_returns(rewards: np.ndarray, dones: np.ndarray, timeouts: np.ndarray, rows: np.ndarray,
+                   envs: np.ndarray, newest: int, n: int, gamma: float, reward_fn=None):
+    """n-step returns of the transitions starting at (rows, envs) of a ring (T, n_envs).
+
+    A look-ahead stops at a done, a timeout, or the ring's ``newest`` row (past it lies old
+    data). A timeout is not a terminal: its transition bootstraps.
+
+    :return: the row of the bootstrap transition (B,), the return (B,), whether the end is a
+        true terminal (B,) and the discount gamma ** steps (B,)
+    """
+    size = rewards.shape[0]
+    offs = np.arange(n)[None, :]
+    idx = (rows[:, None] + offs) % size  # (B, n)
+    e = envs[:, None]
+    stop = (dones[idx, e] > 0.5) | (timeouts[idx, e] > 0.5) | (idx == newest)
+    stop[:, -1] = True
+    last = stop.argmax(axis=1)  # (B,) offset of the last step used
+    used = offs <= last[:, None]  # (B, n)
+    r = rewards[idx, e] if reward_fn is None else reward_fn(rewards[idx, e])
+    ret = (r * (gamma**offs) * used).sum(axis=1).astype(np.float32)
+    end = idx[np.arange(len(rows)), last]
+    final_done = (dones[end, envs] * (1.0 - timeouts[end, envs])).astype(np.float32)
+    return end, ret, final_done, (gamma ** (last + 1)).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- PER
 class SumTree:
     """Sums over a power-of-two tree of priorities, for proportional sampling in O(log n)."""
 
@@ -102,8 +188,7 @@ class SumTree:
         self.tree = np.zeros(2 * self.size, dtype=np.float64)
 
     def set(self, idx: np.ndarray, values: np.ndarray) -> None:
-        idx = np.asarray(idx, dtype=np.int64)
-        pos = idx + self.size
+        pos = np.asarray(idx, dtype=np.int64) + self.size
         self.tree[pos] = values
         pos = np.unique(pos // 2)
         while len(pos) and pos[0] >= 1:
@@ -131,20 +216,81 @@ class SumTree:
         return np.minimum(pos - self.size, self.capacity - 1)
 
 
+class PrioritizedSampler:
+    """Slot i drawn with probability p_i^alpha / sum p^alpha; new slots get the largest priority
+    so far; importance weights (N P(i))^-beta divided by the batch's largest, beta annealed.
+    """
+
+    def __init__(self, capacity: int, alpha: float = 0.5, beta: float = 0.4, beta_final: float = 1.0,
+                 eps: float = 1e-6) -> None:
+        if not 0.0 <= alpha <= 1.0 or not 0.0 <= beta <= 1.0:
+            raise ValueError(f"alpha and beta must lie in [0, 1], got alpha={alpha}, beta={beta}")
+        self.tree = SumTree(capacity)
+        self.alpha, self.beta0, self.beta_final, self.beta, self.eps = alpha, beta, beta_final, beta, eps
+        self.max_priority = 1.0
+
+    def add(self, slots: np.ndarray) -> None:
+        self.tree.set(slots, np.full(len(slots), self.max_priority**self.alpha))
+
+    def set_progress(self, progress: float) -> None:
+        self.beta = self.beta0 + (self.beta_final - self.beta0) * float(np.clip(progress, 0.0, 1.0))
+
+    def draw(self, k: int, n_filled: int) -> tuple[np.ndarray, np.ndarray]:
+        """Flat slots (k,) and importance weights (k,)."""
+        total = self.tree.total
+        # Stratified: one draw in each of k equal slices of the mass (kept below the total, so
+        # rounding never walks into an empty leaf).
+        mass = np.minimum((np.arange(k) + np.random.random(k)) * (total / k), np.nextafter(total, 0.0))
+        slots = self.tree.find(mass)
+        w = (n_filled * self.tree.get(slots) / total) ** (-self.beta)
+        return slots, (w / w.max()).astype(np.float32)
+
+    def update(self, slots: np.ndarray, td_errors: np.ndarray) -> None:
+        pr = np.abs(np.asarray(td_errors, dtype=np.float64)) + self.eps
+        if len(pr):
+            self.tree.set(slots, pr**self.alpha)
+            self.max_priority = max(self.max_priority, float(pr.max()))
+
+
+# ----------------------------------------------------------------------------- side store
+class SideStore:
+    """A ring of illegal transitions (obs, action, reward); next_obs = obs and done = 1."""
+
+    def __init__(self, size: int, observation_space: spaces.Space, compress: bool) -> None:
+        self.size = int(size)
+        self.obs = ObsStore(observation_space, (self.size,), compress)
+        self.actions = np.zeros(self.size, dtype=np.int64)
+        self.rewards = np.zeros(self.size, dtype=np.float32)
+        self.pos, self.full = 0, False
+
+    def add(self, obs: np.ndarray, action: int, reward: float) -> None:
+        self.obs.put(self.pos, obs)
+        self.actions[self.pos], self.rewards[self.pos] = int(action), float(reward)
+        self.pos += 1
+        if self.pos == self.size:
+            self.full, self.pos = True, 0
+
+    def count(self) -> int:
+        return self.size if self.full else self.pos
+
+    def clear(self) -> None:
+        self.pos, self.full = 0, False
+
+
+# ----------------------------------------------------------------------------- the buffer
 class PointCloudReplayBuffer(ReplayBuffer):
-    """n-step + optional PER + compact storage + side store (see the module docstring).
+    """n-step + optional PER + compact storage + side store + next-action masks.
 
     :param n_steps: n of the n-step return (1 = plain TD)
     :param gamma: discount for the n-step return
     :param prioritized: use prioritized replay
     :param alpha: priority exponent; ``beta``, ``beta_final``: importance-weight exponent,
         annealed linearly with training progress
-    :param compress: pack observations (needs the SearchCoverage layout)
+    :param compress: pack observations (needs the SearchCoverage layout of envs.contract)
     :param side_store_size: capacity of the illegal-transition store (default: buffer_size // 4)
     :param side_fraction: expected share of side-store samples per batch; None (default):
-        proportional to the counts. Measured: proportional mixing stops C51 (Rainbow) from
-        learning on the tiny test config (45 vs random 107); with ``side_fraction=0`` it reaches
-        180, which is Rainbow's default
+        proportional to the counts, Binomial(B, n_side / (n_side + n_main)). Rainbow sets 0
+        (see :mod:`sb3_pointcloud.algorithms.rainbow`)
     """
 
     def __init__(
@@ -177,70 +323,53 @@ class PointCloudReplayBuffer(ReplayBuffer):
         if side_fraction is not None and not 0.0 <= side_fraction <= 1.0:
             raise ValueError(f"side_fraction must be None or lie in [0, 1], got {side_fraction}")
         self.side_fraction = side_fraction
-        if not 0.0 <= alpha <= 1.0 or not 0.0 <= beta <= 1.0:
-            raise ValueError(f"alpha and beta must lie in [0, 1], got alpha={alpha}, beta={beta}")
         self.buffer_size = max(buffer_size // n_envs, 1)
         self.optimize_memory_usage = False
         self.handle_timeout_termination = handle_timeout_termination
         self.n_steps, self.gamma = int(n_steps), float(gamma)
-        self.prioritized, self.alpha, self.beta0, self.beta_final = prioritized, alpha, beta, beta_final
-        self.beta, self.priority_eps = beta, priority_eps
-        self.codec = ObsCodec(observation_space) if compress else None
+        self.n_actions = int(action_space.n)
         lead = (self.buffer_size, n_envs)
-        self.observations = self._alloc(lead)
-        self.next_observations = self._alloc(lead)
+        self.observations = ObsStore(observation_space, lead, compress)
+        self.next_observations = ObsStore(observation_space, lead, compress)
         self.actions = np.zeros(lead, dtype=np.int64)
         self.rewards = np.zeros(lead, dtype=np.float32)
         self.dones = np.zeros(lead, dtype=np.float32)
         self.timeouts = np.zeros(lead, dtype=np.float32)
-        if prioritized:
-            self.tree = SumTree(self.buffer_size * n_envs)
-            self.max_priority = 1.0
+        self.next_masks = np.zeros((*lead, (self.n_actions + 7) // 8), dtype=np.uint8)  # bit-packed
+        self.prioritized = bool(prioritized)
+        self.per = PrioritizedSampler(self.buffer_size * n_envs, alpha, beta, beta_final, priority_eps) \
+            if prioritized else None
         side = side_store_size if side_store_size is not None else max(self.buffer_size // 4, 1)
-        self.side_size = int(side)
-        self.side_obs = self._alloc((self.side_size,))
-        self.side_actions = np.zeros(self.side_size, dtype=np.int64)
-        self.side_rewards = np.zeros(self.side_size, dtype=np.float32)
-        self.side_pos, self.side_full = 0, False
+        self.side = SideStore(side, observation_space, compress)
 
-    # ------------------------------------------------------------------------- storage
-    def _alloc(self, lead: tuple[int, ...]):
-        if self.codec is not None:
-            return self.codec.empty(lead)
-        return np.zeros((*lead, *self.obs_shape), dtype=self.observation_space.dtype)
-
-    def _put(self, store, idx, obs: np.ndarray) -> None:
-        if self.codec is None:
-            store[idx] = obs
-        else:
-            for k, v in self.codec.encode(obs).items():
-                store[k][idx] = v
-
-    def _take(self, store, idx) -> np.ndarray:
-        if self.codec is None:
-            return store[idx]
-        return self.codec.decode({k: v[idx] for k, v in store.items()})
+    @property
+    def beta(self) -> float | None:
+        return self.per.beta if self.per is not None else None
 
     def nbytes_per_transition(self) -> float:
-        """Bytes of storage per stored transition (main ring), obs and next_obs included."""
-        arrays = [self.actions, self.rewards, self.dones, self.timeouts]
-        for store in (self.observations, self.next_observations):
-            arrays += list(store.values()) if isinstance(store, dict) else [store]
-        return sum(a.nbytes for a in arrays) / (self.buffer_size * self.n_envs)
+        """Bytes of storage per stored transition (main ring), obs, next_obs and mask included."""
+        arrays = [self.actions, self.rewards, self.dones, self.timeouts, self.next_masks]
+        total = sum(a.nbytes for a in arrays) + self.observations.nbytes + self.next_observations.nbytes
+        return total / (self.buffer_size * self.n_envs)
 
+    # ------------------------------------------------------------------------- adding
     def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
-        obs = np.asarray(obs).reshape((self.n_envs, *self.obs_shape))
-        next_obs = np.asarray(next_obs).reshape((self.n_envs, *self.obs_shape))
-        self._put(self.observations, self.pos, obs)
-        self._put(self.next_observations, self.pos, next_obs)
+        self.observations.put(self.pos, np.asarray(obs).reshape((self.n_envs, *self.obs_shape)))
+        self.next_observations.put(self.pos, np.asarray(next_obs).reshape((self.n_envs, *self.obs_shape)))
         self.actions[self.pos] = np.asarray(action).reshape(self.n_envs)
         self.rewards[self.pos] = np.asarray(reward).reshape(self.n_envs)
         self.dones[self.pos] = np.asarray(done).reshape(self.n_envs)
         if self.handle_timeout_termination:
             self.timeouts[self.pos] = np.array([info.get("TimeLimit.truncated", False) for info in infos])
-        if self.prioritized:
-            slots = self.pos * self.n_envs + np.arange(self.n_envs)
-            self.tree.set(slots, np.full(self.n_envs, self.max_priority**self.alpha))
+        # The info of a step belongs to the observation it returned (for a done, the terminal
+        # one, which SB3 stores as next_obs); without a mask every action counts as legal.
+        masks = np.ones((self.n_envs, self.n_actions), dtype=bool)
+        for i, info in enumerate(infos):
+            if ACTION_MASK_KEY in info:
+                masks[i] = np.asarray(info[ACTION_MASK_KEY]).reshape(self.n_actions) > 0
+        self.next_masks[self.pos] = np.packbits(masks, axis=-1)
+        if self.per is not None:
+            self.per.add(self.pos * self.n_envs + np.arange(self.n_envs))
         self.pos += 1
         if self.pos == self.buffer_size:
             self.full = True
@@ -248,23 +377,26 @@ class PointCloudReplayBuffer(ReplayBuffer):
 
     def add_illegal(self, obs: np.ndarray, action: int, reward: float) -> None:
         """Store (obs, illegal action, reward, next_obs = obs, done = 1) in the side store."""
-        self._put(self.side_obs, self.side_pos, np.asarray(obs).reshape(self.obs_shape))
-        self.side_actions[self.side_pos] = int(action)
-        self.side_rewards[self.side_pos] = float(reward)
-        self.side_pos += 1
-        if self.side_pos == self.side_size:
-            self.side_full, self.side_pos = True, 0
+        self.side.add(np.asarray(obs).reshape(self.obs_shape), action, reward)
 
     def side_count(self) -> int:
-        return self.side_size if self.side_full else self.side_pos
+        return self.side.count()
 
     def reset(self) -> None:
         super().reset()
-        self.side_pos, self.side_full = 0, False
+        self.side.clear()
 
     def set_progress(self, progress: float) -> None:
-        """Anneal beta linearly from ``beta`` to ``beta_final`` as progress goes 0 -> 1."""
-        self.beta = self.beta0 + (self.beta_final - self.beta0) * float(np.clip(progress, 0.0, 1.0))
+        """Anneal PER's beta linearly from ``beta`` to ``beta_final`` as progress goes 0 -> 1."""
+        if self.per is not None:
+            self.per.set_progress(progress)
+
+    def update_priorities(self, indices: np.ndarray, td_errors: np.ndarray) -> None:
+        """Set each sampled slot's priority to |td error| + eps (side samples, index -1, skipped)."""
+        if self.per is None:
+            return
+        keep = indices >= 0
+        self.per.update(indices[keep], np.asarray(td_errors)[keep])
 
     # ------------------------------------------------------------------------- sampling
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> Samples:
@@ -274,78 +406,69 @@ class PointCloudReplayBuffer(ReplayBuffer):
             raise RuntimeError("cannot sample from an empty replay buffer")
         share = n_side / (n_side + n_main) if self.side_fraction is None else self.side_fraction
         k_side = np.random.binomial(batch_size, share) if n_side else 0
-        k_main = batch_size - k_side
-        slots, weights = self._draw(k_main)
-        main = self._get_samples_at(slots // self.n_envs, slots % self.n_envs, env)
-        parts = [main + (weights,)]
+        slots, weights = self._draw(batch_size - k_side)
+        parts = [self._main_samples(slots // self.n_envs, slots % self.n_envs, env, weights)]
         if k_side:
             parts.append(self._side_samples(np.random.randint(0, n_side, size=k_side), env))
-        cat = [np.concatenate([p[i] for p in parts]) for i in range(7)]
-        indices = np.concatenate([slots, np.full(k_side, -1, dtype=np.int64)])
+        cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
         t = self.to_torch
-        return Samples(t(cat[0]), t(cat[1][:, None]), t(cat[2]), t(cat[3][:, None]), t(cat[4][:, None]),
-                       t(cat[5][:, None]), t(cat[6][:, None]), indices)
+        column = ("actions", "dones", "rewards", "discounts", "weights")
+        return Samples(
+            observations=t(cat["observations"]),
+            next_observations=t(cat["next_observations"]),
+            next_action_masks=th.as_tensor(cat["next_action_masks"], device=self.device),
+            indices=np.concatenate([slots, np.full(k_side, -1, dtype=np.int64)]),
+            **{k: t(cat[k][:, None]) for k in column},
+        )
 
     def _draw(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Flat slots (k,) and importance weights (k,)."""
-        n_main = self.size() * self.n_envs
+        """Flat slots (k,) of the main ring and their importance weights (k,)."""
         if k == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float32)
-        if not self.prioritized:
-            upper = self.buffer_size if self.full else self.pos
-            rows = np.random.randint(0, upper, size=k)
+        if self.per is None:
+            rows = np.random.randint(0, self.buffer_size if self.full else self.pos, size=k)
             return rows * self.n_envs + np.random.randint(0, self.n_envs, size=k), np.ones(k, dtype=np.float32)
-        total = self.tree.total
-        # Stratified: one draw in each of k equal slices of the total mass (kept below the
-        # total, so rounding never walks into an empty leaf).
-        mass = np.minimum((np.arange(k) + np.random.random(k)) * (total / k), np.nextafter(total, 0.0))
-        slots = self.tree.find(mass)
-        p = self.tree.get(slots) / total
-        w = (n_main * p) ** (-self.beta)
-        return slots, (w / w.max()).astype(np.float32)
+        return self.per.draw(k, self.size() * self.n_envs)
 
-    def update_priorities(self, indices: np.ndarray, td_errors: np.ndarray) -> None:
-        """Set each sampled slot's priority to |td error| + eps (side samples, index -1, skipped)."""
-        if not self.prioritized:
-            return
-        keep = indices >= 0
-        pr = np.abs(np.asarray(td_errors, dtype=np.float64)[keep]) + self.priority_eps
-        if len(pr):
-            self.tree.set(indices[keep], pr**self.alpha)
-            self.max_priority = max(self.max_priority, float(pr.max()))
-
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None):
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> Samples:
+        # SB3's entry point (uniform rows); ours draws the env index with the row in sample().
         env_inds = np.random.randint(0, self.n_envs, size=len(batch_inds))
-        obs, act, nxt, done, ret, disc = self._get_samples_at(batch_inds, env_inds, env)
+        s = self._main_samples(batch_inds, env_inds, env, np.ones(len(batch_inds), np.float32))
         t = self.to_torch
-        return Samples(t(obs), t(act[:, None]), t(nxt), t(done[:, None]), t(ret[:, None]), t(disc[:, None]))
+        return Samples(observations=t(s["observations"]), actions=t(s["actions"][:, None]),
+                       next_observations=t(s["next_observations"]), dones=t(s["dones"][:, None]),
+                       rewards=t(s["rewards"][:, None]), discounts=t(s["discounts"][:, None]),
+                       weights=t(s["weights"][:, None]),
+                       next_action_masks=th.as_tensor(s["next_action_masks"], device=self.device))
 
-    def _get_samples_at(self, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None):
-        """n-step transitions starting at (rows, envs): obs, action, next_obs, done, return, discount."""
-        n = self.n_steps
-        newest = (self.pos - 1) % self.buffer_size
-        offs = np.arange(n)[None, :]
-        idx = (rows[:, None] + offs) % self.buffer_size  # (B, n)
-        e = envs[:, None]
-        done = self.dones[idx, e] > 0.5
-        timeout = self.timeouts[idx, e] > 0.5
-        # A look-ahead stops at a done, a timeout, or the newest transition (past it lies old data).
-        stop = done | timeout | (idx == newest)
-        stop[:, -1] = True
-        last = stop.argmax(axis=1)  # (B,) offset of the last step used
-        used = offs <= last[:, None]  # (B, n)
-        rewards = self._normalize_reward(self.rewards[idx, e], env)
-        ret = (rewards * (self.gamma**offs) * used).sum(axis=1).astype(np.float32)
-        end = idx[np.arange(len(rows)), last]
-        final_done = (self.dones[end, envs] * (1.0 - self.timeouts[end, envs])).astype(np.float32)
-        disc = (self.gamma ** (last + 1)).astype(np.float32)
-        obs = self._normalize_obs(self._take(self.observations, (rows, envs)), env)
-        nxt = self._normalize_obs(self._take(self.next_observations, (end, envs)), env)
-        return obs, self.actions[rows, envs], nxt, final_done, ret, disc
+    def _main_samples(self, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None,
+                      weights: np.ndarray) -> dict[str, np.ndarray]:
+        """n-step transitions starting at (rows, envs), as numpy arrays by field."""
+        end, ret, final_done, disc = n_step_returns(
+            self.rewards, self.dones, self.timeouts, rows, envs, (self.pos - 1) % self.buffer_size, self.n_steps,
+            self.gamma, reward_fn=None if env is None else (lambda r: self._normalize_reward(r, env)))
+        masks = np.unpackbits(self.next_masks[end, envs], axis=-1, count=self.n_actions).astype(bool)
+        return {
+            "observations": self._normalize_obs(self.observations.take((rows, envs)), env),
+            "actions": self.actions[rows, envs],
+            "next_observations": self._normalize_obs(self.next_observations.take((end, envs)), env),
+            "dones": final_done,
+            "rewards": ret,
+            "discounts": disc,
+            "weights": weights,
+            "next_action_masks": masks,
+        }
 
-    def _side_samples(self, idx: np.ndarray, env: VecNormalize | None):
-        obs = self._normalize_obs(self._take(self.side_obs, idx), env)
+    def _side_samples(self, idx: np.ndarray, env: VecNormalize | None) -> dict[str, np.ndarray]:
+        obs = self._normalize_obs(self.side.obs.take(idx), env)
         k = len(idx)
-        rewards = self._normalize_reward(self.side_rewards[idx], env).astype(np.float32)
-        return (obs, self.side_actions[idx], obs, np.ones(k, np.float32), rewards,
-                np.full(k, self.gamma, np.float32), np.ones(k, np.float32))
+        return {
+            "observations": obs,
+            "actions": self.side.actions[idx],
+            "next_observations": obs,
+            "dones": np.ones(k, np.float32),
+            "rewards": self._normalize_reward(self.side.rewards[idx], env).astype(np.float32),
+            "discounts": np.full(k, self.gamma, np.float32),
+            "weights": np.ones(k, np.float32),
+            "next_action_masks": np.ones((k, self.n_actions), dtype=bool),  # terminal: never used
+        }

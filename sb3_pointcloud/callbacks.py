@@ -85,7 +85,7 @@ class MaskedEvalCallback(MaskableEvalCallback):
     picked by how rarely the unmasked argmax collides, not by the masked policy that is
     deployed. This callback masks whenever the model is one of ours and the eval env exposes
     ``action_masks()``; otherwise it evaluates exactly as SB3's ``EvalCallback``.
-    ``zoo.register()`` puts it (and :class:`MaskedTrialEvalCallback`) in the zoo's place.
+    ``zoo_patches.patched_zoo()`` puts it (and :class:`MaskedTrialEvalCallback`) in the zoo's place.
     """
 
     def _on_step(self) -> bool:

@@ -196,47 +196,51 @@ def run_zoo(command: str, argv: list[str]) -> int:
     import envs  # noqa: F401  (registers the env ids in this process)
 
     from . import zoo
+    from .zoo_patches import ZooPatchError, patched_zoo
 
-    zoo.register()
     argv = list(argv)
     algo = _option(argv, "--algo", default="rainbow")
     if "--algo" not in argv:
         argv = ["--algo", algo, *argv]
-    if command == "train":
-        preset, arch = _pop_option(argv, "--preset"), _pop_option(argv, "--arch")
-        if "--conf-file" not in argv and "-conf" not in argv and algo in zoo.ZOO_ALGOS:
-            env_id = _option(argv, "--env", default="CartPole-v1")
-            try:
-                conf = (zoo.preset_config(algo, env_id, preset, arch, os.path.join("logs", ".configs"))
-                        if preset or arch else zoo.config_path(algo))
-            except ValueError as err:
-                raise SystemExit(str(err)) from None
-            argv += ["--conf-file", conf]
-        elif preset or arch:
-            raise SystemExit("--preset / --arch apply to our shipped configs; drop --conf-file to use them")
-        from rl_zoo3.train import train as zoo_train
+    try:
+        with patched_zoo(inference=command != "train"):
+            if command == "train":
+                return _zoo_train(argv, algo, zoo)
+            if command == "enjoy":
+                from rl_zoo3.enjoy import enjoy
 
-        sys.argv = ["sb3-pointcloud train", *argv]
-        zoo_train()
-        return 0
-    from rl_zoo3.utils import ALGOS
+                sys.argv = ["sb3-pointcloud enjoy", *argv]
+                enjoy()
+                return 0
+            import importlib.util
+            import runpy
 
-    ALGOS.update(zoo.inference_classes())  # load with buffer_size=1
-    if command == "enjoy":
-        from rl_zoo3.enjoy import enjoy
+            if importlib.util.find_spec("moviepy") is None:
+                raise SystemExit("record-video needs moviepy (SB3's VecVideoRecorder): pip install 'sb3-pointcloud[video]'")
+            # rl_zoo3.record_video is a script (its work sits under `if __name__ == "__main__"`).
+            sys.argv = ["sb3-pointcloud record-video", *argv]
+            runpy.run_module("rl_zoo3.record_video", run_name="__main__", alter_sys=False)
+            return 0
+    except ZooPatchError as err:
+        raise SystemExit(str(err)) from None
 
-        sys.argv = ["sb3-pointcloud enjoy", *argv]
-        enjoy()
-    else:
-        import importlib.util
-        import runpy
 
-        if importlib.util.find_spec("moviepy") is None:
-            raise SystemExit("record-video needs moviepy (SB3's VecVideoRecorder): pip install 'sb3-pointcloud[video]'")
+def _zoo_train(argv: list[str], algo: str, zoo) -> int:
+    preset, arch = _pop_option(argv, "--preset"), _pop_option(argv, "--arch")
+    if "--conf-file" not in argv and "-conf" not in argv and algo in zoo.ZOO_ALGOS:
+        env_id = _option(argv, "--env", default="CartPole-v1")
+        try:
+            conf = (zoo.preset_config(algo, env_id, preset, arch, os.path.join("logs", ".configs"))
+                    if preset or arch else zoo.config_path(algo))
+        except ValueError as err:
+            raise SystemExit(str(err)) from None
+        argv += ["--conf-file", conf]
+    elif preset or arch:
+        raise SystemExit("--preset / --arch apply to our shipped configs; drop --conf-file to use them")
+    from rl_zoo3.train import train as zoo_train
 
-        # rl_zoo3.record_video is a script (its work sits under `if __name__ == "__main__"`).
-        sys.argv = ["sb3-pointcloud record-video", *argv]
-        runpy.run_module("rl_zoo3.record_video", run_name="__main__", alter_sys=False)
+    sys.argv = ["sb3-pointcloud train", *argv]
+    zoo_train()
     return 0
 
 

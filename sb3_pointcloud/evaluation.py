@@ -22,7 +22,8 @@ import json
 import math
 import os
 import tempfile
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -170,9 +171,15 @@ def iqm_ci(finals: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, 
     from rliable import library as rly
     from rliable import metrics
 
-    np.random.seed(seed)  # rliable draws from numpy's global generator
     scores = {"a": np.asarray(finals, dtype=np.float64).reshape(-1, 1)}
-    point, ci = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps)
+    # rliable draws from numpy's global generator: seed it for a reproducible CI, and put the
+    # caller's state back afterwards.
+    state = np.random.get_state()
+    try:
+        np.random.seed(seed)
+        point, ci = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps)
+    finally:
+        np.random.set_state(state)
     return float(point["a"][0]), float(ci["a"][0, 0]), float(ci["a"][1, 0])
 
 

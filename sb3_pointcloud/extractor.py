@@ -19,29 +19,48 @@ import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from envs.contract import ObsLayout
+
 from .arch import ArchSpec
 from .point_ops import farthest_point_sample, gather, knn
 
-XYZ = slice(0, 3)
+# Coordinates and heading sit at the same channels in every layout of the contract; validity
+# is always the last channel. The other channels (classes, trail, time) are plain features.
+XYZ, HEAD = ObsLayout().xyz, ObsLayout().heading
 
-# Neighbourhoods shared between forwards on the same observation tensor (see shared_neighbours).
-_NEIGHBOUR_CACHE: dict | None = None
 
-
-@contextmanager
-def shared_neighbours():
-    """Within this block, forwards on the same observation tensor reuse its FPS and kNN.
+class NeighbourCache:
+    """FPS and kNN shared between forwards on the same observation tensor, inside ``active()``.
 
     A double-DQN target runs the online and the target net on the same next observations; the
-    neighbourhoods depend only on the coordinates, so computing them once halves that work.
-    Tensors are recognised by their memory, so keep them alive for the whole block.
+    neighbourhoods depend only on the coordinates and on the blocks' settings, so computing
+    them once halves that work. A policy gives its online and target extractors one cache
+    (:meth:`NeighbourPolicyMixin.shared_neighbours`). Outside ``active()`` nothing is kept.
+    The key holds the tensor's memory, shape, strides and version (an in-place change
+    invalidates it) and the settings of the blocks up to this one, so tensors must stay alive
+    for the whole block.
     """
-    global _NEIGHBOUR_CACHE
-    previous, _NEIGHBOUR_CACHE = _NEIGHBOUR_CACHE, {}
-    try:
-        yield
-    finally:
-        _NEIGHBOUR_CACHE = previous
+
+    def __init__(self) -> None:
+        self._store: dict | None = None
+
+    @contextmanager
+    def active(self):
+        previous, self._store = self._store, {}
+        try:
+            yield self
+        finally:
+            self._store = previous
+
+    def get(self, key):
+        return None if self._store is None else self._store.get(key)
+
+    def put(self, key, value) -> None:
+        if self._store is not None:
+            self._store[key] = value
+
+    def __len__(self) -> int:
+        return 0 if self._store is None else len(self._store)
 
 
 def _masked_max(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
@@ -64,9 +83,9 @@ class EmbeddingBlock(nn.Module):
         self.lin2 = nn.Linear(c_out, c_out)
         self.c_in = c_in
 
-    def forward(self, xyz, feats, mask, fps_ordered: bool, cache_key=None):
+    def forward(self, xyz, feats, mask, fps_ordered: bool, cache: NeighbourCache | None = None, cache_key=None):
         """(B, N, 3), (B, N, C), (B, N) -> (B, S, 3), (B, S, C_out), (B, S)"""
-        cached = _NEIGHBOUR_CACHE.get(cache_key) if _NEIGHBOUR_CACHE is not None and cache_key else None
+        cached = cache.get(cache_key) if cache is not None else None
         if cached is not None:
             c_idx, c_mask, nb, keep_idx = cached
             if self.mode == "S":
@@ -85,8 +104,8 @@ class EmbeddingBlock(nn.Module):
             xyz, feats, mask = gather(xyz, c_idx), gather(feats, c_idx), c_mask  # (B, S, .)
             c_idx = th.arange(s, device=xyz.device).expand(xyz.shape[0], s)  # (B, S)
         nb = knn(gather(xyz, c_idx), xyz, mask, self.k, c_idx)  # (B, S, K)
-        if _NEIGHBOUR_CACHE is not None and cache_key:
-            _NEIGHBOUR_CACHE[cache_key] = (c_idx, c_mask, nb, keep_idx)
+        if cache is not None:
+            cache.put(cache_key, (c_idx, c_mask, nb, keep_idx))
         return self._group(xyz, feats, c_idx, c_mask, nb)
 
     def _group(self, xyz, feats, c_idx, c_mask, nb):
@@ -135,12 +154,10 @@ class OffsetAttention(nn.Module):
         return out * mask[..., None]
 
 
-# The CPU preset, chosen by benchmarks/learner_update.py: about 25 full C51 updates/s at batch
-# 32 on 2 cores, against 0.5 for the paper's Cs256s128h8. It gives up the second embedding
-# block and width: 32 centroids of 20 neighbours (640 > 513 keeps the coverage condition),
-# 64 channels instead of 256.
-# The points go in the agent's frame (egocentric): on the tiny test config MaskedDQN reached
-# 187 against 95 in the world frame (mean of 3 seeds, random legal 108; scripts/tiny_learning.py).
+# The CPU preset, chosen by benchmarks/learner_update.py (its updates/s against the paper's
+# network: docs/results.md). It gives up the second embedding block and width: 32 centroids of
+# 20 neighbours (640 > 513 keeps the coverage condition), 64 channels instead of 256, and puts
+# the points in the agent's frame (egocentric; its effect on learning: docs/results.md).
 CPU_PRESET = {"arch": "Cs32h4", "k": 20, "embed_dim": 32, "block_dims": (64,), "attn_dim": 64, "egocentric": True}
 PAPER_PRESET = {"arch": "Cs256s128h8", "k": 32, "embed_dim": 64, "block_dims": (128, 256), "attn_dim": 256}
 
@@ -152,10 +169,10 @@ def _to_agent_frame(obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     geometry for FPS / kNN (agent at the origin).
     """
     xyz = obs[..., XYZ]
-    c, s = obs[:, :1, 3], obs[:, :1, 4]  # (B, 1)
+    c, s = obs[:, :1, HEAD.start], obs[:, :1, HEAD.start + 1]  # (B, 1)
     d = xyz - xyz[:, :1]
     ego = th.stack([c * d[..., 0] + s * d[..., 1], c * d[..., 1] - s * d[..., 0], d[..., 2]], dim=-1)
-    inp = th.cat([ego, obs[..., 3:]], dim=-1)
+    inp = th.cat([ego, obs[..., XYZ.stop :]], dim=-1)
     inp = th.cat([obs[:, :1], inp[:, 1:]], dim=1)
     return inp, ego
 
@@ -203,8 +220,9 @@ class PointCloudExtractor(BaseFeaturesExtractor):
             raise ValueError(f"block_dims {block_dims} needs one width per block of {spec} ({len(spec.blocks)})")
         super().__init__(observation_space, features_dim=2 * attn_dim)
         spec.check_coverage(n_rows, k)
-        if egocentric and c_in < 5:
-            raise ValueError(f"egocentric needs the heading channels (cos, sin at 3, 4); observations have {c_in}")
+        if egocentric and c_in < HEAD.stop:
+            raise ValueError(f"egocentric needs the heading channels (cos, sin at {HEAD.start}, {HEAD.start + 1}); "
+                             f"observations have {c_in}")
         self.spec, self.k, self.fps_ordered, self.bf16 = spec, k, fps_ordered, bf16
         self.egocentric = egocentric
         self.embed = nn.Sequential(nn.Linear(c_in, embed_dim), nn.ReLU(), nn.Linear(embed_dim, embed_dim), nn.ReLU())
@@ -216,6 +234,7 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         self.to_attn = nn.Linear(c, attn_dim) if c != attn_dim else nn.Identity()
         self.attn = nn.ModuleList(OffsetAttention(attn_dim, spec.heads) for _ in range(n_attn_layers))
         self.fuse = nn.Sequential(nn.Linear(2 * attn_dim, attn_dim), nn.ReLU())
+        self.neighbour_cache = NeighbourCache()
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         """(B, N, C_in) -> (B, 2 * D)"""
@@ -226,20 +245,21 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         return feats.float()
 
     def _features(self, obs: th.Tensor) -> th.Tensor:
-        mask = obs[..., -1] > 0.5  # (B, N)
+        mask = obs[..., -1] > 0.5  # (B, N); validity is the contract's last channel
         # Valid rows come first, so the padding past the fullest cloud of the batch can go:
         # the same result, and early in an episode far less work.
         n_eff = max(int(mask.sum(1).max()), 1)
         obs, mask = obs[:, :n_eff], mask[:, :n_eff].clone()
         mask[:, 0] = True  # the agent row is always there
-        # Same tensor, same neighbourhoods: the key for shared_neighbours().
-        key = (obs.data_ptr(), tuple(obs.shape), obs.stride(), self.k)
+        # Same tensor, same neighbourhoods: the key for the neighbour cache.
+        key = (obs.data_ptr(), tuple(obs.shape), obs.stride(), obs._version, self.fps_ordered)
         xyz = obs[..., XYZ]  # (B, N, 3)
         if self.egocentric:
             obs, xyz = _to_agent_frame(obs)
         x = self.embed(obs) * mask[..., None]  # (B, N, C)
-        for b, block in enumerate(self.blocks):
-            xyz, x, mask = block(xyz, x, mask, self.fps_ordered, key + (b,))
+        for block in self.blocks:
+            key = (*key, block.mode, block.n_samples, block.k)  # the blocks so far decide the groups
+            xyz, x, mask = block(xyz, x, mask, self.fps_ordered, self.neighbour_cache, key)
         x = self.to_attn(x) * mask[..., None]  # (B, S, D)
         for layer in self.attn:
             x = layer(x, mask)

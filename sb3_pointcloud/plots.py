@@ -11,7 +11,11 @@ import os
 
 import numpy as np
 
-_CLASS_COLOURS = {6: ("wall", "#5a78c8"), 7: ("floor", "#7cc47c"), 8: ("target", "#ff9600"), 9: ("obstacle", "#a0702c")}
+from envs.contract import CLASSES, FLOOR, OBSTACLE, TARGET, TRAIL, WALL, ObsLayout
+
+# Colours by the contract's class id.
+_COLOURS = {WALL: "#5a78c8", FLOOR: "#7cc47c", TARGET: "#ff9600", OBSTACLE: "#a0702c", TRAIL: "#b040b0"}
+_CLASS_COLOURS = {c: (CLASSES[c], colour) for c, colour in _COLOURS.items()}
 
 
 def _plt():
@@ -89,12 +93,8 @@ def plot_training(logdirs: list[str], path: str, alphas=(0.99, 0.997)) -> None:
 
 
 def _world_points(obs: np.ndarray, grid_shape) -> tuple[np.ndarray, np.ndarray]:
-    nx, ny = grid_shape
-    s = max(nx, ny) / 2.0
-    valid = obs[:, 10] > 0.5
-    valid[0] = False  # the agent row
-    xyz = obs[valid, :3] * s + np.array([nx / 2.0, ny / 2.0, 0.0])
-    return xyz, obs[valid, 6:10].argmax(1) + 6
+    """World xyz (n, 3) and class ids (n,) of an observation's points (the contract's)."""
+    return ObsLayout.from_shape(obs.shape).world_points(obs, grid_shape)
 
 
 def plot_episode(frames: list[dict], path: str, snapshots: list[int] | None = None) -> None:
@@ -113,7 +113,7 @@ def plot_episode(frames: list[dict], path: str, snapshots: list[int] | None = No
         for c, (name, colour) in _CLASS_COLOURS.items():
             sel = cls == c
             if sel.any():
-                ax.scatter(xyz[sel, 0], xyz[sel, 1], s=4 if c != 8 else 2, c=colour, label=name)
+                ax.scatter(xyz[sel, 0], xyz[sel, 1], s=4 if c != TARGET else 2, c=colour, label=name)
         ax.plot(path_xy[: k + 1, 0], path_xy[: k + 1, 1], color="#1e3cdc", linewidth=1)
         x, y, h = frames[k]["pose"]
         ax.annotate("", xy=(x + 0.5 + 0.6 * np.cos(h * np.pi / 2), y + 0.5 + 0.6 * np.sin(h * np.pi / 2)),

@@ -8,6 +8,7 @@ the first fully connected layer of both streams (the paper's iv), switchable).
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from typing import Any
 
 import torch as th
@@ -16,7 +17,7 @@ from sb3_contrib.qrdqn.policies import QRDQNPolicy, QuantileNetwork
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
-from .extractor import PointCloudExtractor
+from .extractor import NeighbourCache, PointCloudExtractor
 
 DEFAULT_NET_ARCH = [256]
 
@@ -149,6 +150,28 @@ class C51Network(QNetwork):
                 "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling}
 
 
+class NeighbourPolicyMixin:
+    """One neighbour cache for the online and the target extractor of a policy.
+
+    ``with policy.shared_neighbours(): ...`` lets forwards of both nets on the same
+    observation tensor share FPS and kNN (see :class:`NeighbourCache`); a policy whose
+    extractor is not a point-cloud one gets a no-op.
+    """
+
+    _NETS = ("q_net", "q_net_target", "quantile_net", "quantile_net_target")
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        extractors = [getattr(self, n).features_extractor for n in self._NETS if getattr(self, n, None) is not None]
+        extractors = [e for e in extractors if isinstance(e, PointCloudExtractor)]
+        self._neighbour_cache = NeighbourCache() if extractors else None
+        for e in extractors:
+            e.neighbour_cache = self._neighbour_cache
+
+    def shared_neighbours(self):
+        return self._neighbour_cache.active() if self._neighbour_cache is not None else nullcontext()
+
+
 def _defaults(kwargs: dict) -> dict:
     kwargs.setdefault("features_extractor_class", PointCloudExtractor)
     kwargs.setdefault("net_arch", list(DEFAULT_NET_ARCH))
@@ -156,7 +179,7 @@ def _defaults(kwargs: dict) -> dict:
     return kwargs
 
 
-class DuelingDQNPolicy(DQNPolicy):
+class DuelingDQNPolicy(NeighbourPolicyMixin, DQNPolicy):
     """DQN policy with the point-cloud extractor and a dueling Q head (spectral norm on)."""
 
     def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
@@ -171,7 +194,7 @@ class DuelingDQNPolicy(DQNPolicy):
         return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm, "dueling": self.dueling}
 
 
-class DuelingQRDQNPolicy(QRDQNPolicy):
+class DuelingQRDQNPolicy(NeighbourPolicyMixin, QRDQNPolicy):
     """QR-DQN policy with the point-cloud extractor and a dueling quantile head."""
 
     def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
@@ -186,7 +209,7 @@ class DuelingQRDQNPolicy(QRDQNPolicy):
         return {**super()._get_constructor_parameters(), "spectral_norm": self.spectral_norm, "dueling": self.dueling}
 
 
-class C51Policy(DQNPolicy):
+class C51Policy(NeighbourPolicyMixin, DQNPolicy):
     """Categorical (C51) dueling policy; support [v_min, v_max] (paper: 0, 415) with n_atoms atoms."""
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,

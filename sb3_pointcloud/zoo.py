@@ -1,8 +1,8 @@
-"""rl_zoo3 integration: our algorithms and Optuna samplers in the zoo's registries, our configs.
+"""rl_zoo3 integration: our algorithms, their Optuna samplers, our configs and presets.
 
-``register()`` adds ``masked_dqn``, ``masked_qrdqn`` and ``rainbow`` to ``rl_zoo3``'s ``ALGOS``
-and their samplers to ``HYPERPARAMS_SAMPLER`` (both plain dicts, filled in place), so the
-zoo's own ``train`` / ``enjoy`` / ``record_video`` run them unchanged.
+``ZOO_ALGOS`` and ``SAMPLERS`` are what :func:`sb3_pointcloud.zoo_patches.patched_zoo` puts in
+rl_zoo3's registries while our CLI runs, so the zoo's own ``train`` / ``enjoy`` /
+``record_video`` run them unchanged. Importing this module changes nothing in rl_zoo3.
 """
 
 from __future__ import annotations
@@ -64,55 +64,8 @@ def sample_rainbow_params(trial, n_actions: int, n_envs: int, additional_args: d
     return _sample_common(trial, "rainbow")
 
 
-def register() -> None:
-    """Idempotent: fill rl_zoo3's ALGOS and HYPERPARAMS_SAMPLER with ours, and give the zoo's
-    experiment manager the masked evaluation callbacks (unchanged for models not ours)."""
-    from rl_zoo3 import exp_manager, hyperparams_opt
-    from rl_zoo3.utils import ALGOS
-
-    from .callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
-
-    exp_manager.EvalCallback = MaskedEvalCallback
-    exp_manager.TrialEvalCallback = MaskedTrialEvalCallback
-    manager = exp_manager.ExperimentManager
-    if not getattr(manager.learn, "_continues_step_count", False):
-        manager.learn = _continuing_learn(manager.learn)
-    ALGOS.update(ZOO_ALGOS)
-    hyperparams_opt.HYPERPARAMS_SAMPLER.update(
-        {"masked_dqn": sample_masked_dqn_params, "masked_qrdqn": sample_masked_qrdqn_params,
-         "rainbow": sample_rainbow_params}
-    )
-
-
-def _continuing_learn(zoo_learn):
-    """``ExperimentManager.learn`` that, with ``-i``, keeps the loaded model's step count.
-
-    The zoo's ``-i`` calls ``learn(n)`` with SB3's default ``reset_num_timesteps=True``, so a
-    resumed run starts its ε schedule over at 1, waits ``learning_starts`` again and anneals PER's
-    β from the start. Here ``-n`` stays the run's total: a checkpoint at step s trains n - s more
-    steps on the original schedules, as if it had never stopped.
-    """
-
-    def learn(self, model):
-        done = int(getattr(model, "num_timesteps", 0))
-        if not (self.continue_training and done > 0):
-            return zoo_learn(self, model)
-        total, remaining = self.n_timesteps, self.n_timesteps - done
-        if remaining <= 0:
-            print(f"Resumed at step {done:,}, which already reaches -n {total:,}: nothing to train")
-            return None
-        print(f"Resuming at step {done:,} of {total:,}: {remaining:,} steps to go")
-        plain_learn = model.learn
-        model.learn = lambda steps, **kw: plain_learn(steps, reset_num_timesteps=False, **kw)
-        self.n_timesteps = remaining
-        try:
-            return zoo_learn(self, model)
-        finally:
-            self.n_timesteps = total
-            del model.learn  # the bound method again
-
-    learn._continues_step_count = True
-    return learn
+SAMPLERS = {"masked_dqn": sample_masked_dqn_params, "masked_qrdqn": sample_masked_qrdqn_params,
+            "rainbow": sample_rainbow_params}
 
 
 def preset_config(algo: str, env_id: str, preset: str | None, arch: str | None, out_dir: str) -> str:
@@ -159,4 +112,4 @@ def inference_classes() -> dict[str, type]:
     return {name: _small_buffer_load(cls) for name, cls in ZOO_ALGOS.items()}
 
 
-__all__ = ["register", "config_path", "preset_config", "ZOO_ALGOS", "PAPER_ARCHS"]
+__all__ = ["config_path", "preset_config", "ZOO_ALGOS", "SAMPLERS", "PAPER_ARCHS"]

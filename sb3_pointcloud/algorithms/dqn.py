@@ -8,7 +8,6 @@ import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import DQN
 
-from ..extractor import shared_neighbours
 from ..policies import DuelingDQNPolicy
 from .masked import MaskedAlgorithm
 
@@ -29,10 +28,10 @@ class MaskedDQN(MaskedAlgorithm, DQN):
         return self.policy.q_net(obs)
 
     def _per_sample_loss(self, data) -> th.Tensor:
-        with th.no_grad(), shared_neighbours():
+        with th.no_grad(), self.policy.shared_neighbours():
             next_q = self.q_net_target(data.next_observations)  # (B, A)
             chooser = self.q_net(data.next_observations) if self.double_q else next_q
-            next_a = chooser.argmax(dim=1, keepdim=True)  # (B, 1)
+            next_a = self._legal_next(chooser, data).argmax(dim=1, keepdim=True)  # (B, 1)
             target = data.rewards + (1 - data.dones) * data.discounts * next_q.gather(1, next_a)  # (B, 1)
         q = self.q_net(data.observations).gather(1, data.actions.long())  # (B, 1)
         return F.smooth_l1_loss(q, target, reduction="none").view(-1)

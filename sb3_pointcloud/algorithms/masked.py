@@ -145,6 +145,8 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
     :param n_steps: n-step returns (3)
     :param prioritized: prioritized replay; alpha / beta go in ``replay_buffer_kwargs``
     :param double_q: choose the next action with the online net (None: the class default)
+    :param masked_targets: the TD target chooses its next action among the legal ones only
+        (the mask stored with each transition); False: over all actions, for ablations
     The rest goes to the SB3 algorithm. ``replay_buffer_kwargs`` may set ``side_fraction``;
     without it, the class default ``default_side_fraction`` applies (None: proportional).
     """
@@ -153,8 +155,10 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
     default_side_fraction: float | None = None
 
     def __init__(self, policy, env, *args, n_steps: int = 3, prioritized: bool = False, double_q: bool | None = None,
-                 replay_buffer_kwargs: dict | None = None, gamma: float = 0.99, **kwargs) -> None:
+                 masked_targets: bool = True, replay_buffer_kwargs: dict | None = None, gamma: float = 0.99,
+                 **kwargs) -> None:
         self.double_q = self.default_double_q if double_q is None else bool(double_q)
+        self.masked_targets = bool(masked_targets)
         if kwargs.pop("replay_buffer_class", None) not in (None, PointCloudReplayBuffer):
             raise ValueError(f"{type(self).__name__} uses PointCloudReplayBuffer (it keeps illegal transitions apart)")
         rb_kwargs = {"n_steps": n_steps, "gamma": gamma, "prioritized": prioritized,
@@ -173,6 +177,15 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
         self.n_steps = 1
         super()._setup_model()
         self.n_steps = int(self.replay_buffer_kwargs.get("n_steps", 1))
+
+    def _legal_next(self, next_q: th.Tensor, data) -> th.Tensor:
+        """``next_q`` (B, A) with the illegal next actions at the lowest value, so an argmax
+        picks a legal one (unless ``masked_targets`` is off). Mask expected Q, never logits."""
+        masks = getattr(data, "next_action_masks", None)
+        if not self.masked_targets or masks is None:
+            return next_q
+        masks = masks.to(next_q.device) | ~masks.any(dim=1, keepdim=True)  # a row with no legal action: all
+        return next_q.masked_fill(~masks, th.finfo(next_q.dtype).min)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_episode_stats"]

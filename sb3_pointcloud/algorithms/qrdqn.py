@@ -7,7 +7,6 @@ from typing import Any, ClassVar
 import torch as th
 from sb3_contrib import QRDQN
 
-from ..extractor import shared_neighbours
 from ..policies import DuelingQRDQNPolicy
 from .masked import MaskedAlgorithm
 
@@ -50,10 +49,10 @@ class MaskedQRDQN(MaskedAlgorithm, QRDQN):
 
     def _per_sample_loss(self, data) -> th.Tensor:
         b = data.observations.shape[0]
-        with th.no_grad(), shared_neighbours():
+        with th.no_grad(), self.policy.shared_neighbours():
             next_quant = self.quantile_net_target(data.next_observations)  # (B, N, A)
             chooser = self.quantile_net(data.next_observations) if self.double_q else next_quant
-            next_a = chooser.mean(dim=1).argmax(dim=1)  # (B,)
+            next_a = self._legal_next(chooser.mean(dim=1), data).argmax(dim=1)  # (B,)
             next_quant = next_quant[th.arange(b), :, next_a]  # (B, N)
             target = data.rewards + (1 - data.dones) * data.discounts * next_quant  # (B, N)
         current = self.quantile_net(data.observations)  # (B, N, A)

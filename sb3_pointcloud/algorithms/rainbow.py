@@ -11,9 +11,8 @@ One default differs from the masked DQNs: the illegal transitions of the side st
 out of the batches (``side_fraction=0``; pass ``replay_buffer_kwargs={"side_fraction": f}`` to
 mix them in). Their targets are a point mass at the collision reward, and under C51's
 cross-entropy a few per batch outweigh the rest: on the tiny test config the policy collapsed
-to turning in place (30 with 3 % side samples, 26-57 proportional, against 175-180 without, and
-random legal 108; ``scripts/tiny_learning.py``). The masks keep collisions out at run time, so
-nothing has to be learnt about them for the masked policy.
+to turning in place (the figures: docs/results.md, "Rainbow and the side store"). The masks
+keep collisions out at run time, so nothing has to be learnt about them for the masked policy.
 """
 
 from __future__ import annotations
@@ -23,7 +22,6 @@ from typing import Any, ClassVar
 import torch as th
 from stable_baselines3 import DQN
 
-from ..extractor import shared_neighbours
 from ..policies import C51Policy
 from .masked import MaskedAlgorithm
 
@@ -86,13 +84,13 @@ class Rainbow(MaskedAlgorithm, DQN):
     def _per_sample_loss(self, data) -> th.Tensor:
         b = data.observations.shape[0]
         support = self.q_net.support
-        with th.no_grad(), shared_neighbours():
+        with th.no_grad(), self.policy.shared_neighbours():
             next_probs = self.q_net_target.logits(data.next_observations).float().softmax(-1)  # (B, A, Z)
             if self.double_q:
                 next_q = self.q_net(data.next_observations)  # (B, A)
             else:
                 next_q = (next_probs * support).sum(-1)
-            next_a = next_q.argmax(dim=1)  # (B,)
+            next_a = self._legal_next(next_q, data).argmax(dim=1)  # (B,) expected Q masked, not logits
             m = categorical_projection(next_probs[th.arange(b), next_a], data.rewards, data.dones,
                                        data.discounts, support)  # (B, Z)
         logits = self.q_net.logits(data.observations).float()  # (B, A, Z)

@@ -8,7 +8,10 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs
 from envs.config import FLOOR, TARGET
-from envs.search_coverage import N_CHANNELS, VALID, SearchCoverageEnv
+from envs.contract import BASE
+from envs.search_coverage import SearchCoverageEnv
+
+N_CHANNELS, VALID = BASE.n_channels, BASE.valid
 
 SMALL = {"sensor_resolution": (80, 48)}
 
@@ -210,3 +213,28 @@ def test_gym_make_max_episode_steps_reaches_the_env():
     for t in range(70):
         _, _, term, trunc, _ = env.step(4)
         assert trunc == (t == 69) and not term
+
+
+def test_static_view_cache_is_one_table_per_configuration_and_bounded():
+    from envs.view import STATIC_VIEWS, StaticViewCache
+
+    a = SearchCoverageEnv(sensor_resolution=(40, 24))
+    b = SearchCoverageEnv(sensor_resolution=(40, 24))
+    c = SearchCoverageEnv(sensor_resolution=(40, 26))
+    assert a.view._static_views is b.view._static_views
+    assert a.view._static_views is not c.view._static_views
+    small = StaticViewCache(max_configs=2)
+    t1, t2 = small.table(("one",)), small.table(("two",))
+    small.table(("one",))  # used again: "two" is now the oldest
+    small.table(("three",))
+    assert len(small) == 2 and small.table(("one",)) is t1 and small.table(("two",)) is not t2
+    assert len(STATIC_VIEWS) <= STATIC_VIEWS.max_configs
+
+
+def test_env_card_in_docs_matches_the_envs_docstring():
+    import os
+    import subprocess
+    import sys
+
+    script = os.path.join(os.path.dirname(__file__), "..", "..", "scripts", "gen_env_docs.py")
+    subprocess.run([sys.executable, script, "--check"], check=True, timeout=120)

@@ -2,13 +2,14 @@
 
 import numpy as np
 import pytest
+from conftest import import_open3d
 
 from envs.config import FLOOR, OBSTACLE, TARGET, WALL, MapConfig
 from envs.search_coverage import SearchCoverageEnv
 from envs.sensor import cast_static
 from envs.voxel_map import VoxelMap
 
-o3d = pytest.importorskip("open3d")
+o3d = import_open3d()
 
 RES = (160, 96)
 

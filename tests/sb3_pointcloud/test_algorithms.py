@@ -59,8 +59,8 @@ def test_illegal_actions_never_executed_but_stored_as_terminal(algo):
     buf = model.replay_buffer
     n = buf.side_count()
     assert model._n_illegal > 0 and n == model._n_illegal
-    side_obs = buf._take(buf.side_obs, np.arange(n))
-    for o, a in zip(side_obs, buf.side_actions[:n]):
+    side_obs = buf.side.obs.take(np.arange(n))
+    for o, a in zip(side_obs, buf.side.actions[:n]):
         # Every stored transition was illegal in the state it came from.
         matches = [m for key, m in Recorder.seen.items()
                    if np.allclose(np.frombuffer(key, np.float32).reshape(o.shape), o, atol=1e-4)]
@@ -172,3 +172,97 @@ def test_rainbow_refuses_a_non_categorical_policy():
 
     with pytest.raises(ValueError, match="categorical"):
         Rainbow(DuelingDQNPolicy, _make(1), policy_kwargs={"features_extractor_kwargs": TINY_EX})
+
+
+# --------------------------------------------------------------------------- masked targets
+Q_NEXT = th.tensor([[9.0, 1.0, 2.0, 3.0, 5.0, 0.0]])  # action 0 looks best, but is illegal next
+
+
+class _FakeQ:
+    """Every observation gets the Q-values Q_NEXT (as Q, as constant quantiles, or as C51
+    point masses on the atoms nearest to them): the chosen next action shows in the loss."""
+
+    def __init__(self, kind, n=5, support=None):
+        self.kind, self.n, self.support = kind, n, support
+
+    def __call__(self, obs):
+        q = Q_NEXT.repeat(len(obs), 1)
+        if self.kind == "qr":
+            return q[:, None, :].repeat(1, self.n, 1)  # (B, N, A)
+        if self.kind == "c51":
+            return (self.logits(obs).softmax(-1) * self.support).sum(-1)
+        return q
+
+    def logits(self, obs):
+        z = self.support
+        nearest = (Q_NEXT[0][:, None] - z[None]).abs().argmin(1)  # (A,)
+        logits = th.full((len(obs), len(Q_NEXT[0]), len(z)), -30.0)
+        logits[:, th.arange(len(Q_NEXT[0])), nearest] = 30.0
+        return logits
+
+
+def _batch(algo_model, masks):
+    from sb3_pointcloud.buffers import Samples
+
+    b = len(masks)
+    obs = th.zeros((b, *algo_model.observation_space.shape))
+    return Samples(observations=obs, actions=th.full((b, 1), 2), next_observations=obs, dones=th.zeros((b, 1)),
+                   rewards=th.ones((b, 1)), discounts=th.full((b, 1), 0.5), weights=th.ones((b, 1)),
+                   next_action_masks=th.as_tensor(masks))
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_masked_targets_bootstrap_from_a_legal_next_action(algo):
+    from sb3_pointcloud.algorithms.qrdqn import quantile_huber_per_sample
+
+    env = _make(1)
+    mask = np.array([[False, True, True, True, True, True]])  # the largest Q (action 0) is illegal
+    losses = {}
+    for masked in (True, False):
+        model = _model(algo, env, masked_targets=masked)
+        if algo is MaskedQRDQN:
+            model.quantile_net = model.quantile_net_target = _FakeQ("qr")
+        elif algo is Rainbow:
+            fake = _FakeQ("c51", support=model.q_net.support.clone())
+            model.q_net = model.q_net_target = fake
+        else:
+            model.q_net = model.q_net_target = _FakeQ("q")
+        losses[masked] = float(model._per_sample_loss(_batch(model, mask))[0])
+
+    def expected(next_a):
+        target = 1.0 + 0.5 * Q_NEXT[0, next_a]
+        current = Q_NEXT[0, 2]
+        if algo is MaskedDQN:
+            return float(th.nn.functional.smooth_l1_loss(current, target))
+        if algo is MaskedQRDQN:
+            return float(quantile_huber_per_sample(th.full((1, 5), float(current)), th.full((1, 5), float(target)))[0])
+        z = model.q_net.support
+        probs = fake.logits(th.zeros(1, 1)).softmax(-1)[0]  # (A, Z)
+        m = categorical_projection(probs[next_a][None], th.ones(1, 1), th.zeros(1, 1), th.full((1, 1), 0.5), z)
+        return float(-(m * probs[2].log()).sum())
+
+    assert losses[True] == pytest.approx(expected(4), rel=1e-4)  # the best legal action
+    assert losses[False] == pytest.approx(expected(0), rel=1e-4)  # the ablation: over all actions
+    assert losses[True] != pytest.approx(losses[False])
+
+
+def test_stored_next_mask_is_the_terminal_observations_after_a_vec_env_timeout():
+    """At a timeout the VecEnv resets at once; the mask stored with the transition must be the
+    final observation's (from its info), not the new episode's."""
+    kw = {**ENV_KW, "max_episode_steps": 5}
+    env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**kw)), n_envs=1)
+    model = MaskedDQN("PointCloudPolicy", env, policy_kwargs={"features_extractor_kwargs": TINY_EX, "net_arch": [32]},
+                      learning_starts=30, buffer_size=1000, batch_size=16, seed=7)  # 5 steps: before learning
+    model.learn(5)
+    buf = model.replay_buffer
+    assert buf.pos >= 5 and buf.timeouts[4, 0] == 1 and buf.dones[4, 0] == 1  # (train_freq 4: 8 steps)
+    # The same episode again in a plain env: the model's seed=7 seeds env 0 with reset(seed=7).
+    ref = SearchCoverageEnv(**kw)
+    ref.reset(seed=7)
+    for row in range(5):
+        *_, info = ref.step(int(buf.actions[row, 0]))
+        stored = np.unpackbits(buf.next_masks[row, 0], count=6).astype(bool)
+        np.testing.assert_array_equal(stored, info["action_mask"].astype(bool), err_msg=f"row {row}")
+    # The precondition that makes this a test: the next episode, which the VecEnv already
+    # shows, starts with another mask.
+    assert not np.array_equal(env.reset_infos[0]["action_mask"], info["action_mask"])

@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.buffers import NStepReplayBuffer
 
+from envs.contract import ALL_LAYOUTS
 from envs.search_coverage import SearchCoverageEnv
-from sb3_pointcloud.buffers import ObsCodec, PointCloudReplayBuffer, SumTree
+from sb3_pointcloud.buffers import ObsCodec, PointCloudReplayBuffer, SumTree, n_step_returns
 
 SPACE = spaces.Box(-1, 1, (9, 11), np.float32)
 ACT = spaces.Discrete(6)
@@ -38,7 +40,8 @@ def test_n_step_returns_match_hand_computed_with_illegal_interleaved():
     # Episode 2: rewards 16, 32, truncated (timeout) at its second step.
     _fill_one(buf, 4, 16.0, done=False)
     _fill_one(buf, 5, 32.0, done=True, timeout=True)
-    obs, act, nxt, done, ret, disc = buf._get_samples_at(np.arange(6), np.zeros(6, np.int64), None)
+    s = buf._main_samples(np.arange(6), np.zeros(6, np.int64), None, np.ones(6, np.float32))
+    nxt, done, ret, disc = s["next_observations"], s["dones"], s["rewards"], s["discounts"]
     expected = [
         (1 + g * 2 + g * g * 4, 0.0, g**3, 3 / 100),  # bootstraps from next_obs of step 2
         (2 + g * 4 + g * g * 8, 1.0, g**3, 4 / 100),  # reaches the done at step 3
@@ -81,7 +84,7 @@ def test_per_draws_in_proportion_to_priority_alpha():
     buf = PointCloudReplayBuffer(64, SPACE, ACT, device="cpu", n_steps=1, prioritized=True, alpha=alpha, beta=0.5)
     _fill(buf, [0.0] * 8, [False] * 8)
     pr = np.array([1, 2, 3, 4, 5, 6, 7, 8], dtype=np.float64)
-    buf.update_priorities(np.arange(8), pr - buf.priority_eps)
+    buf.update_priorities(np.arange(8), pr - buf.per.eps)
     np.random.seed(1)
     counts = np.zeros(8)
     for _ in range(3000):
@@ -101,7 +104,7 @@ def test_per_new_transitions_get_the_max_priority_and_beta_anneals():
     _fill(buf, [0.0] * 2, [False] * 2)
     buf.update_priorities(np.array([0]), np.array([5.0]))
     _fill(buf, [0.0], [False])
-    assert buf.tree.get(np.array([2]))[0] == pytest.approx(5.0 + buf.priority_eps)
+    assert buf.per.tree.get(np.array([2]))[0] == pytest.approx(5.0 + buf.per.eps)
     buf.set_progress(0.5)
     assert buf.beta == pytest.approx(0.7)
 
@@ -154,3 +157,63 @@ def test_side_fraction_fixes_the_share_of_side_samples(fraction):
     assert share == pytest.approx(fraction, abs=0.02)
     with pytest.raises(ValueError, match="side_fraction"):
         PointCloudReplayBuffer(10, SPACE, ACT, device="cpu", side_fraction=1.5)
+
+
+def test_n_step_part_matches_sb3_nstep_replay_buffer_on_plain_observations(rng):
+    space = spaces.Box(-10, 10, (4,), np.float32)
+    ours = PointCloudReplayBuffer(64, space, ACT, device="cpu", n_steps=3, gamma=0.9, compress=False)
+    ref = NStepReplayBuffer(64, space, ACT, device="cpu", n_steps=3, gamma=0.9)
+    for _ in range(100):  # wraps around the ring
+        o, o2 = rng.normal(size=(1, 4)).astype(np.float32), rng.normal(size=(1, 4)).astype(np.float32)
+        a, r = rng.integers(6, size=1), rng.normal(size=1).astype(np.float32)
+        timeout = bool(rng.random() < 0.1)
+        done = np.array([timeout or rng.random() < 0.15])
+        infos = [{"TimeLimit.truncated": timeout}]
+        ours.add(o, o2, a, r, done, infos)
+        ref.add(o, o2, a, r, done, infos)
+    rows = np.arange(64)
+    mine, theirs = ours._get_samples(rows), ref._get_samples(rows)
+    for field in ("observations", "actions", "next_observations", "dones", "rewards", "discounts"):
+        np.testing.assert_allclose(getattr(mine, field).numpy(), getattr(theirs, field).numpy(), rtol=1e-5, atol=1e-6,
+                                   err_msg=field)
+
+
+def test_n_step_returns_alone_on_a_hand_built_ring():
+    rewards = np.array([[1.0], [2.0], [4.0], [8.0]], np.float32)
+    dones = np.array([[0.0], [1.0], [0.0], [0.0]], np.float32)
+    end, ret, final_done, disc = n_step_returns(rewards, dones, np.zeros_like(dones), np.array([0, 2]),
+                                                np.zeros(2, np.int64), newest=3, n=3, gamma=0.5)
+    np.testing.assert_array_equal(end, [1, 3])
+    np.testing.assert_allclose(ret, [1 + 0.5 * 2, 4 + 0.5 * 8])  # cut at the done; at the newest row
+    np.testing.assert_array_equal(final_done, [1.0, 0.0])
+    np.testing.assert_allclose(disc, [0.25, 0.25])
+
+
+def test_next_action_mask_is_stored_packed_and_follows_the_n_step_end():
+    buf = PointCloudReplayBuffer(20, SPACE, ACT, device="cpu", n_steps=3)
+    masks = [np.array([1, 0, 1, 1, 0, 1], np.int8), np.array([0, 1, 1, 0, 1, 1], np.int8),
+             np.array([1, 1, 0, 0, 0, 1], np.int8)]
+    for t, m in enumerate(masks):
+        buf.add(_obs(t / 100), _obs((t + 1) / 100), np.array([0]), np.array([1.0]), np.array([t == 2]),
+                [{"action_mask": m}])
+    s = buf._main_samples(np.arange(3), np.zeros(3, np.int64), None, np.ones(3, np.float32))
+    # Every sample reaches the done at step 2: its bootstrap mask is that step's next mask.
+    np.testing.assert_array_equal(s["next_action_masks"], np.stack([masks[2]] * 3).astype(bool))
+    assert buf.next_masks.dtype == np.uint8 and buf.next_masks.shape[-1] == 1  # one byte per transition
+    buf.add(_obs(0.1), _obs(0.2), np.array([0]), np.array([0.0]), np.array([False]), [{}])
+    s = buf._main_samples(np.array([3]), np.zeros(1, np.int64), None, np.ones(1, np.float32))
+    assert s["next_action_masks"].all()  # no mask in the info: every action legal
+
+
+@pytest.mark.parametrize("layout", ALL_LAYOUTS, ids=lambda lay: f"trail={lay.trail}-time={lay.time_feature}")
+def test_codec_round_trip_on_every_layout(layout, rng):
+    env = SearchCoverageEnv(sensor_resolution=(80, 48), trail=layout.trail, time_feature=layout.time_feature,
+                            max_episode_steps=50)
+    obs, _ = env.reset(seed=1)
+    for _ in range(15):
+        obs, *_ = env.step(rng.choice(np.flatnonzero(env.action_masks())))
+    codec = ObsCodec(env.observation_space)
+    assert codec.layout == layout
+    back = codec.decode(codec.encode(obs[None]))[0]
+    np.testing.assert_allclose(back, obs, atol=1.0 / 32767)
+    np.testing.assert_array_equal(back[:, layout.onehot], obs[:, layout.onehot])

@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import import_open3d
 from PIL import Image
 
 from sb3_pointcloud.cli import main
@@ -60,7 +61,7 @@ def test_record_episode_writes_picture_gif_and_ply(tmp_path):
     assert img.size[0] > 600 and img.size[1] > 300
     gif = Image.open(out / "episode.gif")
     assert gif.n_frames == 9
-    o3d = pytest.importorskip("open3d")
+    o3d = import_open3d()
     cloud = o3d.io.read_point_cloud(str(out / "cloud.ply"))
     assert len(cloud.points) > 10 and cloud.has_colors()
 
@@ -209,3 +210,14 @@ def test_loop_breaker_gets_a_spinning_agent_out_of_its_cycle():
     assert np.all(plain["points"][:, 40] == plain["points"][:, 8])
     assert np.all(broken["points"][:, 40] > plain["points"][:, 40])
     assert broken["collisions"].sum() == 0
+
+
+def test_iqm_ci_leaves_numpys_global_generator_alone():
+    from sb3_pointcloud.evaluation import iqm_ci
+
+    np.random.seed(123)
+    expected = np.random.random(3)
+    np.random.seed(123)
+    iqm_ci(np.arange(20.0), reps=50)
+    np.testing.assert_array_equal(np.random.random(3), expected)
+    assert iqm_ci(np.arange(20.0), reps=50) == iqm_ci(np.arange(20.0), reps=50)

@@ -7,6 +7,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
+from envs.contract import ACTION_NAMES, scale
 from envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud import PAPER_ARCHS, PointCloudExtractor
 
@@ -120,7 +121,7 @@ def test_agent_frame_matches_the_envs_moves():
 
     env = SearchCoverageEnv(sensor_resolution=(80, 48))
     env.reset(seed=3)
-    cell = 1.0 / env._scale  # one cell in observation units
+    cell = 1.0 / scale(env.grid_shape)  # one cell in observation units
     for action, shift in ((0, lambda e: e - th.tensor([cell, 0.0, 0.0])), (5, lambda e: e[:, [1, 0, 2]] * th.tensor([1.0, -1.0, 1.0]))):
         while not env.action_masks()[action]:
             env.step(4)
@@ -136,7 +137,6 @@ def test_agent_frame_matches_the_envs_moves():
         assert th.allclose(shift(b), a, atol=1e-5), ACTION_NAMES[action]
 
 
-ACTION_NAMES = ("forward", "backward", "left", "right", "rotate_cw", "rotate_ccw")
 
 
 def test_egocentric_extractor_runs_and_learns_its_gradients(env_obs):

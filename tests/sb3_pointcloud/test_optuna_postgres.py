@@ -14,7 +14,6 @@ import sys
 import tempfile
 
 import pytest
-
 from test_zoo import TINY  # tests/ directories are on sys.path (pytest prepend mode)
 
 

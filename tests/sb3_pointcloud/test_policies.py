@@ -102,3 +102,52 @@ def test_save_load_round_trip_with_plain_sb3_class(env, algo, policy, extra, tmp
     a1, _ = m.predict(obs, deterministic=True)
     a2, _ = loaded.predict(obs, deterministic=True)
     np.testing.assert_array_equal(a1, a2)
+
+
+def test_shared_neighbours_give_the_same_loss_and_gradients():
+    """The policy's neighbour cache (online and target extractors share one) changes no number."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from envs.search_coverage import SearchCoverageEnv
+    from sb3_pointcloud import CollisionFreeWrapper, Rainbow
+
+    env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(40, 24), max_points=192)),
+                       n_envs=1, seed=0)
+    model = Rainbow("PointCloudPolicy", env, learning_starts=10, buffer_size=200, batch_size=8, seed=0,
+                    policy_kwargs={"n_atoms": 11, "v_max": 100.0, "net_arch": [16], "features_extractor_kwargs":
+                                   {"arch": "Cs16s8h2", "k": 8, "embed_dim": 8, "block_dims": (16, 16), "attn_dim": 16}})
+    model.learn(40)
+    cache = model.policy._neighbour_cache
+    assert model.q_net.features_extractor.neighbour_cache is cache
+    assert model.q_net_target.features_extractor.neighbour_cache is cache
+    th.manual_seed(0)
+    data = model.replay_buffer.sample(8)
+
+    state = {k: v.clone() for k, v in model.policy.state_dict().items()}
+
+    def loss_and_grads(share: bool):
+        model.policy.load_state_dict(state)  # spectral norm's power iteration moves its vectors per forward
+        model.policy.optimizer.zero_grad()
+        if share:
+            loss = model._per_sample_loss(data).mean()
+        else:  # a fresh cache per net: nothing shared
+            from sb3_pointcloud.extractor import NeighbourCache
+
+            model.q_net_target.features_extractor.neighbour_cache = NeighbourCache()
+            try:
+                loss = model._per_sample_loss(data).mean()
+            finally:
+                model.q_net_target.features_extractor.neighbour_cache = cache
+        loss.backward()
+        return float(loss), [p.grad.clone() for p in model.policy.q_net.parameters() if p.grad is not None]
+
+    calls = []
+    original_put = cache.put
+    cache.put = lambda key, value: (calls.append(key), original_put(key, value))[1]
+    with_cache, grads_with = loss_and_grads(True)
+    assert calls, "the cache was never filled"
+    del cache.put
+    without, grads_without = loss_and_grads(False)
+    assert with_cache == without
+    assert all(th.equal(a, b) for a, b in zip(grads_with, grads_without))
+    assert len(cache) == 0  # nothing kept outside the block

@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from sb3_pointcloud import zoo
+from sb3_pointcloud.zoo_patches import patched_zoo
 
 TINY = ["--env", "SearchCoverage-v0", "--env-kwargs", "sensor_resolution:(40,24)", "max_points:192",
         "max_episode_steps:20"]
@@ -126,14 +127,39 @@ def test_shipped_configs_and_presets(tmp_path):
         zoo.preset_config("rainbow", "SearchCoverage-v0", "fast", None, str(tmp_path))
 
 
-def test_register_is_idempotent_and_fills_the_zoo():
-    from rl_zoo3 import hyperparams_opt
+def test_patched_zoo_fills_the_zoo_only_inside_and_nests():
+    from rl_zoo3 import exp_manager, hyperparams_opt
     from rl_zoo3.utils import ALGOS
 
-    zoo.register()
-    zoo.register()
-    assert ALGOS["rainbow"] is zoo.ZOO_ALGOS["rainbow"]
-    assert "masked_qrdqn" in hyperparams_opt.HYPERPARAMS_SAMPLER
+    learn = exp_manager.ExperimentManager.learn
+    with patched_zoo(), patched_zoo():
+        assert ALGOS["rainbow"] is zoo.ZOO_ALGOS["rainbow"]
+        assert "masked_qrdqn" in hyperparams_opt.HYPERPARAMS_SAMPLER
+    assert "rainbow" not in ALGOS and "masked_qrdqn" not in hyperparams_opt.HYPERPARAMS_SAMPLER
+    assert exp_manager.ExperimentManager.learn is learn
+
+
+def test_importing_the_package_changes_nothing_in_rl_zoo3():
+    code = (
+        "import rl_zoo3, rl_zoo3.exp_manager as em, rl_zoo3.hyperparams_opt as ho\n"
+        "from stable_baselines3.common.callbacks import EvalCallback\n"
+        "from rl_zoo3.callbacks import TrialEvalCallback\n"
+        "before = (dict(rl_zoo3.ALGOS), dict(ho.HYPERPARAMS_SAMPLER), em.ExperimentManager.learn)\n"
+        "import sb3_pointcloud, sb3_pointcloud.zoo, sb3_pointcloud.cli, sb3_pointcloud.zoo_patches, envs\n"
+        "assert (dict(rl_zoo3.ALGOS), dict(ho.HYPERPARAMS_SAMPLER), em.ExperimentManager.learn) == before\n"
+        "assert em.EvalCallback is EvalCallback and em.TrialEvalCallback is TrialEvalCallback\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_a_moved_zoo_attribute_is_named(monkeypatch):
+    from rl_zoo3 import exp_manager
+
+    from sb3_pointcloud.zoo_patches import ZooPatchError, check_zoo
+
+    monkeypatch.delattr(exp_manager, "TrialEvalCallback")
+    with pytest.raises(ZooPatchError, match="rl_zoo3.exp_manager.TrialEvalCallback"):
+        check_zoo()
 
 
 def _always_forward(model):
@@ -145,6 +171,7 @@ def _always_forward(model):
 
 
 def test_zoo_eval_callbacks_pass_masks(tmp_path):
+    from rl_zoo3 import exp_manager
     from stable_baselines3.common.callbacks import EvalCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.logger import configure
@@ -153,11 +180,9 @@ def test_zoo_eval_callbacks_pass_masks(tmp_path):
     from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN
     from sb3_pointcloud.callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
 
-    zoo.register()
-    from rl_zoo3 import exp_manager
-
-    assert exp_manager.EvalCallback is MaskedEvalCallback
-    assert exp_manager.TrialEvalCallback is MaskedTrialEvalCallback
+    with patched_zoo():
+        assert exp_manager.EvalCallback is MaskedEvalCallback
+        assert exp_manager.TrialEvalCallback is MaskedTrialEvalCallback
     kw = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 20}
 
     def make_env():
@@ -268,3 +293,21 @@ print("ok", steps)
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.split()[-2:] == ["ok", "40"]
+
+
+def test_shipped_cpu_sections_use_the_extractors_cpu_preset():
+    """The YAML spells the preset out (the zoo evals strings); it must stay CPU_PRESET."""
+    from sb3_pointcloud.extractor import CPU_PRESET
+
+    checked = 0
+    for algo in zoo.ZOO_ALGOS:
+        for env_id, section in yaml.safe_load(open(zoo.config_path(algo))).items():
+            if env_id.startswith("paper"):
+                continue
+            ex = eval(section["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]  # noqa: S307 - our YAML
+            # MultiRoom's Rainbow is the one deliberate change: 64 centroids for the bigger map.
+            expected = {**CPU_PRESET, "arch": "Cs64h4"} if (algo, env_id) == ("rainbow", "SearchCoverage-MultiRoom-v0") \
+                else CPU_PRESET
+            assert ex == expected, (algo, env_id)
+            checked += 1
+    assert checked == 9

@@ -1,0 +1,145 @@
+"""Every change this project makes to rl_zoo3, in one place, applied only inside ``patched_zoo()``.
+
+rl_zoo3 lets a package plug in little: its registries are plain dicts, and its experiment
+manager builds its evaluation callbacks and calls ``model.learn`` itself. So, while our CLI
+runs ``train`` / ``enjoy`` / ``record-video``:
+
+- ``rl_zoo3.utils.ALGOS`` holds our algorithms (for ``enjoy`` / ``record-video``: the same
+  classes with ``load`` defaulting to ``buffer_size=1``);
+- ``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER`` holds our Optuna samplers;
+- ``rl_zoo3.exp_manager.EvalCallback`` / ``TrialEvalCallback`` are the masked ones of
+  :mod:`sb3_pointcloud.callbacks` (unchanged behaviour for models that are not ours);
+- ``rl_zoo3.exp_manager.ExperimentManager.learn`` keeps a resumed model's step count (``-i``):
+  ``-n`` stays the run's total.
+
+Each patched attribute is checked first; if a new rl_zoo3 moved one, :class:`ZooPatchError`
+names it. On exit everything is put back as it was, so importing ``sb3_pointcloud`` changes
+nothing in rl_zoo3.
+"""
+
+from __future__ import annotations
+
+import importlib
+from contextlib import contextmanager
+from typing import Any
+
+# (module, attribute path, what we need of it): the surface of rl_zoo3 that we touch.
+PATCHED = (
+    ("rl_zoo3.utils", "ALGOS", dict),
+    ("rl_zoo3.hyperparams_opt", "HYPERPARAMS_SAMPLER", dict),
+    ("rl_zoo3.exp_manager", "EvalCallback", type),
+    ("rl_zoo3.exp_manager", "TrialEvalCallback", type),
+    ("rl_zoo3.exp_manager", "ExperimentManager.learn", None),
+)
+
+
+class ZooPatchError(RuntimeError):
+    """rl_zoo3 no longer has an attribute that this project patches."""
+
+
+def _resolve(module: str, path: str) -> tuple[Any, str, Any]:
+    """(owner object, attribute name, current value) of ``module.path``."""
+    try:
+        owner: Any = importlib.import_module(module)
+    except ImportError as err:
+        raise ZooPatchError(f"cannot import {module} ({err}); sb3-pointcloud's CLI needs rl_zoo3") from None
+    *parents, name = path.split(".")
+    for p in parents:
+        owner = getattr(owner, p, None)
+        if owner is None:
+            break
+    if owner is None or not hasattr(owner, name):
+        import rl_zoo3
+
+        raise ZooPatchError(
+            f"rl_zoo3 {getattr(rl_zoo3, '__version__', '?')} has no {module}.{path}, which sb3-pointcloud patches "
+            "(sb3_pointcloud/zoo_patches.py); it was written against rl_zoo3 2.7-2.9"
+        )
+    return owner, name, getattr(owner, name)
+
+
+def check_zoo() -> None:
+    """Raise :class:`ZooPatchError` unless every patched rl_zoo3 attribute is where we expect it."""
+    for module, path, kind in PATCHED:
+        _, _, value = _resolve(module, path)
+        if kind is not None and not isinstance(value, kind):
+            raise ZooPatchError(f"{module}.{path} is a {type(value).__name__}, expected a {kind.__name__}")
+
+
+@contextmanager
+def patched_zoo(inference: bool = False):
+    """rl_zoo3 with our algorithms, samplers, masked evaluation and resumable step count.
+
+    :param inference: register the algorithms with ``load(buffer_size=1)`` (enjoy, videos)
+    """
+    from .callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
+    from .zoo import SAMPLERS, ZOO_ALGOS, inference_classes
+
+    check_zoo()
+    algos = inference_classes() if inference else dict(ZOO_ALGOS)
+    _, _, zoo_algos = _resolve("rl_zoo3.utils", "ALGOS")
+    _, _, samplers = _resolve("rl_zoo3.hyperparams_opt", "HYPERPARAMS_SAMPLER")
+    manager, _, zoo_learn = _resolve("rl_zoo3.exp_manager", "ExperimentManager.learn")
+    exp_manager = importlib.import_module("rl_zoo3.exp_manager")
+    saved_attrs = {"EvalCallback": exp_manager.EvalCallback, "TrialEvalCallback": exp_manager.TrialEvalCallback}
+    saved_entries = [(d, {k: d[k] for k in new if k in d}, list(new)) for d, new in
+                     ((zoo_algos, algos), (samplers, SAMPLERS))]
+    zoo_algos.update(algos)
+    samplers.update(SAMPLERS)
+    exp_manager.EvalCallback = MaskedEvalCallback
+    exp_manager.TrialEvalCallback = MaskedTrialEvalCallback
+    manager.learn = _continuing_learn(zoo_learn)
+    try:
+        yield
+    finally:
+        manager.learn = zoo_learn
+        for name, value in saved_attrs.items():
+            setattr(exp_manager, name, value)
+        for d, before, added in saved_entries:
+            for k in added:
+                d.pop(k, None)
+            d.update(before)
+
+
+class _Resumed:
+    """The model, seen by the zoo's ``learn`` with ``reset_num_timesteps=False``.
+
+    A proxy, so nothing is assigned on the model itself: an attribute set on a model is
+    pickled with it at every save (a lambda there drags the Monitor's open file along).
+    """
+
+    def __init__(self, model) -> None:
+        self._model = model
+
+    def learn(self, total_timesteps, **kwargs):
+        return self._model.learn(total_timesteps, reset_num_timesteps=False, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self._model, name)
+
+
+def _continuing_learn(zoo_learn):
+    """``ExperimentManager.learn`` that, with ``-i``, keeps the loaded model's step count.
+
+    The zoo's ``-i`` calls ``learn(n)`` with SB3's default ``reset_num_timesteps=True``, so a
+    resumed run would start its ε schedule over at 1, wait ``learning_starts`` again and anneal
+    PER's β from the start. Here a checkpoint at step s trains n - s more steps on the original
+    schedules, as if it had never stopped.
+    """
+
+    def learn(self, model):
+        done = int(getattr(model, "num_timesteps", 0))
+        if not (self.continue_training and done > 0):
+            return zoo_learn(self, model)
+        total, remaining = self.n_timesteps, self.n_timesteps - done
+        if remaining <= 0:
+            print(f"Resumed at step {done:,}, which already reaches -n {total:,}: nothing to train")
+            return None
+        print(f"Resuming at step {done:,} of {total:,}: {remaining:,} steps to go")
+        self.n_timesteps = remaining
+        try:
+            return zoo_learn(self, _Resumed(model))
+        finally:
+            self.n_timesteps = total
+
+    return learn
