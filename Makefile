@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 .PHONY: setup test bench train clean
 
 ALGO  ?= rainbow
-STEPS ?= 150000
+STEPS ?= 100000
 PARAMS ?=
 RUNS  := logs/main/$(ALGO)
 

@@ -57,14 +57,18 @@ HEADING_STEPS = ((1, 0), (0, 1), (-1, 0), (0, -1))
 MOVE_OFFSET = {Action.FORWARD: 0, Action.BACKWARD: 2, Action.LEFT: 1, Action.RIGHT: 3}
 
 
+_OFFSETS = tuple(MOVE_OFFSET[a] for a in MOVES)  # by action index: plain ints on the env's hot path
+_CW, _CCW = int(Action.ROTATE_CW), int(Action.ROTATE_CCW)
+
+
 def next_pose(pose: tuple[int, int, int], action: int) -> tuple[int, int, int]:
-    """The pose after ``action`` from ``pose``, ignoring obstacles."""
+    """The pose after ``action`` (0..5) from ``pose``, ignoring obstacles."""
     x, y, h = pose
-    if action == Action.ROTATE_CW:
+    if action == _CW:
         return (x, y, (h - 1) % 4)
-    if action == Action.ROTATE_CCW:
+    if action == _CCW:
         return (x, y, (h + 1) % 4)
-    dx, dy = HEADING_STEPS[(h + MOVE_OFFSET[Action(action)]) % 4]
+    dx, dy = HEADING_STEPS[(h + _OFFSETS[action]) % 4]
     return (x + dx, y + dy, h)
 
 

@@ -3,7 +3,9 @@
 - ``train``, ``enjoy``, ``record-video``: rl_zoo3's own commands, with our algorithms
   (``masked_dqn``, ``masked_qrdqn``, ``rainbow``) and samplers registered, and our
   ``zoo_configs/<algo>.yml`` as the default ``--conf-file``. Every zoo flag passes through.
-  Ours on top: ``--preset NAME`` (e.g. ``paper``, ``paper-arch``) and ``--arch STRING``.
+  Ours on top: ``--preset NAME`` (e.g. ``paper``, ``paper-arch``) and ``--arch STRING`` for
+  train; ``enjoy`` and ``record-video`` play our models masked (the deployed policy), or the
+  unmasked argmax with ``--unmasked``.
 - ``evaluate`` (the paper's protocol), ``plot-training`` (learning curves from monitor logs)
   and ``record-episode`` (trajectory figure, GIF, PLY).
 """
@@ -50,7 +52,7 @@ def make_env(env_id: str, env_kwargs: dict, steps: int | None = None):
 def cmd_evaluate(args) -> int:
     from tqdm.auto import tqdm
 
-    from .evaluation import EpsilonGreedy, LoopBreaker, agent_labels, load_agent, run_agent, write_results
+    from .evaluation import EpsilonGreedy, LoopBreaker, agent_labels, load_agent, model_env_options, run_agent, write_results
 
     if not 0.0 <= args.epsilon <= 1.0:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
@@ -62,7 +64,12 @@ def cmd_evaluate(args) -> int:
     runs = {}
     with tqdm(total=len(args.agents) * args.episodes * args.steps, unit="step", disable=args.no_progress) as bar:
         for spec, label in zip(args.agents, labels):
-            env = make_env(args.env, env_kwargs, args.steps)
+            kwargs = dict(env_kwargs)
+            if spec.endswith(".zip") and os.path.exists(spec):
+                # The memory options the model was trained with, unless --env-kwargs says otherwise.
+                for key, value in model_env_options(spec, args.steps).items():
+                    kwargs.setdefault(key, value)
+            env = make_env(args.env, kwargs, args.steps)
             try:
                 agent = load_agent(spec, env, seed=args.seed)
             except ValueError as err:
@@ -202,8 +209,10 @@ def run_zoo(command: str, argv: list[str]) -> int:
     algo = _option(argv, "--algo", default="rainbow")
     if "--algo" not in argv:
         argv = ["--algo", algo, *argv]
+    unmasked = "--unmasked" in argv  # ours: enjoy / record-video play the unmasked argmax
+    argv = [a for a in argv if a != "--unmasked"]
     try:
-        with patched_zoo(inference=command != "train"):
+        with patched_zoo(inference=command != "train", masked=not unmasked):
             if command == "train":
                 return _zoo_train(argv, algo, zoo)
             if command == "enjoy":

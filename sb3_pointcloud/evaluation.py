@@ -253,7 +253,9 @@ def load_agent(spec: str, env: gym.Env, seed: int = 0):
     from .baselines import make_baseline
 
     if spec.endswith(".zip") or os.path.exists(spec):
-        return load_model(spec)
+        model = load_model(spec)
+        check_model_fits(model, env, spec)
+        return model
     return make_baseline(spec, env, seed=seed)
 
 
@@ -270,6 +272,40 @@ def load_model(path: str):
     policy = data.get("policy_class")
     cls = Rainbow if policy is C51Policy else MaskedQRDQN if policy is DuelingQRDQNPolicy else MaskedDQN
     return cls.load(path, buffer_size=1, device="cpu")
+
+
+def model_env_options(path: str, steps: int | None) -> dict:
+    """The env's memory options that a saved model was trained with, from its observation space.
+
+    ``{"trail": ..., "time_feature": ...}`` (and ``time_horizon=steps`` with the time feature),
+    so an evaluation builds the env the model expects; ``{}`` for a model whose observation is
+    not one of the contract's layouts.
+    """
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    from envs.contract import ObsLayout
+
+    data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
+    space = data.get("observation_space")
+    try:
+        layout = ObsLayout.from_shape(space.shape)
+    except (AttributeError, ValueError):
+        return {}
+    opts = {"trail": layout.trail, "time_feature": layout.time_feature}
+    if layout.time_feature and steps is not None:
+        opts["time_horizon"] = int(steps)
+    return opts
+
+
+def check_model_fits(model, env, spec: str) -> None:
+    """A clear error where a model's observation space is not the env's."""
+    ours, theirs = env.observation_space, getattr(model, "observation_space", None)
+    if theirs is not None and getattr(theirs, "shape", None) != ours.shape:
+        raise ValueError(
+            f"the model expects observations of shape {theirs.shape}, the env gives {ours.shape}: "
+            "build the env with the options the model was trained with (--env-kwargs trail:True / "
+            "time_feature:True time_horizon:N), or leave them out so they are read from the model"
+        )
 
 
 def agent_label(spec: str, depth: int = 2) -> str:

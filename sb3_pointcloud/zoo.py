@@ -99,15 +99,24 @@ def _small_buffer_load(cls: type) -> type:
             kwargs.setdefault("buffer_size", 1)
             return super().load(*args, **kwargs)
 
+        def predict(self, observation, state=None, episode_start=None, deterministic=False, action_masks=None):
+            if action_masks is None:  # the zoo's enjoy / record_video pass none: the play env's
+                from .zoo_patches import PlayEnv
+
+                action_masks = PlayEnv.masks()
+            return super().predict(observation, state, episode_start, deterministic, action_masks=action_masks)
+
     Inference.__name__, Inference.__qualname__ = cls.__name__, cls.__qualname__
     return Inference
 
 
 def inference_classes() -> dict[str, type]:
-    """Our algorithms with ``load`` defaulting to ``buffer_size=1``.
+    """Our algorithms with ``load`` defaulting to ``buffer_size=1``, playing masked.
 
     ``rl_zoo3.enjoy`` / ``record_video`` pass ``buffer_size=1`` only to their own hard-coded
-    off-policy list, so without this a loaded model would allocate its whole replay buffer.
+    off-policy list, so without this a loaded model would allocate its whole replay buffer; and
+    they call ``predict`` without masks, so ``predict`` takes them from the play env
+    (:class:`sb3_pointcloud.zoo_patches.PlayEnv`).
     """
     return {name: _small_buffer_load(cls) for name, cls in ZOO_ALGOS.items()}
 

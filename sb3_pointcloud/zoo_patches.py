@@ -10,7 +10,10 @@ runs ``train`` / ``enjoy`` / ``record-video``:
 - ``rl_zoo3.exp_manager.EvalCallback`` / ``TrialEvalCallback`` are the masked ones of
   :mod:`sb3_pointcloud.callbacks` (unchanged behaviour for models that are not ours);
 - ``rl_zoo3.exp_manager.ExperimentManager.learn`` keeps a resumed model's step count (``-i``):
-  ``-n`` stays the run's total.
+  ``-n`` stays the run's total;
+- for ``enjoy`` / ``record-video``, ``create_test_env`` (in ``rl_zoo3.utils`` and
+  ``rl_zoo3.enjoy``) remembers the env it makes, so that our models play masked, as
+  ``evaluate`` does: the policy that is deployed (``masked=False``: the unmasked argmax).
 
 Each patched attribute is checked first; if a new rl_zoo3 moved one, :class:`ZooPatchError`
 names it. On exit everything is put back as it was, so importing ``sb3_pointcloud`` changes
@@ -31,6 +34,29 @@ PATCHED = (
     ("rl_zoo3.exp_manager", "TrialEvalCallback", type),
     ("rl_zoo3.exp_manager", "ExperimentManager.learn", None),
 )
+PATCHED_FOR_PLAY = (
+    ("rl_zoo3.utils", "create_test_env", None),
+    ("rl_zoo3.enjoy", "create_test_env", None),
+)
+
+
+class PlayEnv:
+    """The env that ``enjoy`` / ``record-video`` made, while ``patched_zoo(inference=True)`` runs."""
+
+    env = None
+    masked = True
+
+    @classmethod
+    def masks(cls):
+        """(n_envs, A) legal actions of the play env, or None (no env, unmasked play, or no masks)."""
+        if cls.env is None or not cls.masked:
+            return None
+        try:
+            import numpy as np
+
+            return np.stack(cls.env.env_method("action_masks")).astype(bool)
+        except AttributeError:
+            return None
 
 
 class ZooPatchError(RuntimeError):
@@ -58,24 +84,33 @@ def _resolve(module: str, path: str) -> tuple[Any, str, Any]:
     return owner, name, getattr(owner, name)
 
 
-def check_zoo() -> None:
+def check_zoo(play: bool = False) -> None:
     """Raise :class:`ZooPatchError` unless every patched rl_zoo3 attribute is where we expect it."""
-    for module, path, kind in PATCHED:
+    for module, path, kind in PATCHED + (PATCHED_FOR_PLAY if play else ()):
         _, _, value = _resolve(module, path)
         if kind is not None and not isinstance(value, kind):
             raise ZooPatchError(f"{module}.{path} is a {type(value).__name__}, expected a {kind.__name__}")
 
 
 @contextmanager
-def patched_zoo(inference: bool = False):
+def patched_zoo(inference: bool = False, masked: bool = True):
     """rl_zoo3 with our algorithms, samplers, masked evaluation and resumable step count.
 
-    :param inference: register the algorithms with ``load(buffer_size=1)`` (enjoy, videos)
+    :param inference: register the algorithms with ``load(buffer_size=1)`` and a masked
+        ``predict`` (enjoy, videos)
+    :param masked: with ``inference``, play with the play env's action masks
     """
     from .callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
     from .zoo import SAMPLERS, ZOO_ALGOS, inference_classes
 
-    check_zoo()
+    check_zoo(play=inference)
+    play_patches = []
+    if inference:
+        for module, path, _ in PATCHED_FOR_PLAY:
+            owner, name, original = _resolve(module, path)
+            play_patches.append((owner, name, original))
+            setattr(owner, name, _remembering(original))
+        PlayEnv.masked = masked
     algos = inference_classes() if inference else dict(ZOO_ALGOS)
     _, _, zoo_algos = _resolve("rl_zoo3.utils", "ALGOS")
     _, _, samplers = _resolve("rl_zoo3.hyperparams_opt", "HYPERPARAMS_SAMPLER")
@@ -92,6 +127,9 @@ def patched_zoo(inference: bool = False):
     try:
         yield
     finally:
+        for owner, name, original in play_patches:
+            setattr(owner, name, original)
+        PlayEnv.env = None
         manager.learn = zoo_learn
         for name, value in saved_attrs.items():
             setattr(exp_manager, name, value)
@@ -99,6 +137,14 @@ def patched_zoo(inference: bool = False):
             for k in added:
                 d.pop(k, None)
             d.update(before)
+
+
+def _remembering(create_test_env):
+    def make(*args, **kwargs):
+        PlayEnv.env = create_test_env(*args, **kwargs)
+        return PlayEnv.env
+
+    return make
 
 
 class _Resumed:

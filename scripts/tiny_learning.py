@@ -9,6 +9,9 @@ The figures in the README's "known problem" (and the learning test's budgets) co
 
 ``--plain``: C51 without dueling, spectral norm, n-step, PER and double Q. ``--no-side``: the
 side store is kept out of the batches (its transitions are stored but never sampled).
+``--no-masked-targets``: TD targets over all next actions (the behaviour before masked
+targets); ``--trail`` / ``--time-feature``: the env's episode-memory options.
+``scripts/ablation.py`` runs the grid of these over seeds.
 """
 
 from __future__ import annotations
@@ -28,9 +31,9 @@ EX = {"arch": "Cs16h2", "k": 12, "embed_dim": 16, "block_dims": (32,), "attn_dim
 ALGOS = {"masked_dqn": MaskedDQN, "masked_qrdqn": MaskedQRDQN, "rainbow": Rainbow}
 
 
-def evaluate(policy_fn, n: int = 10) -> tuple[float, float]:
+def evaluate(policy_fn, n: int = 10, env_kw: dict | None = None) -> tuple[float, float]:
     """Mean return over layouts 1000..1000+n, and the share of rotations chosen."""
-    env = SearchCoverageEnv(**KW)
+    env = SearchCoverageEnv(**(env_kw or KW))
     returns, rotations, total = [], 0, 0
     for ep in range(n):
         obs, _ = env.reset(seed=1000 + ep)
@@ -57,14 +60,25 @@ def main(argv=None) -> None:
     p.add_argument("--no-side", action="store_true")
     p.add_argument("--side-fraction", type=float, default=None)
     p.add_argument("--egocentric", action="store_true", help="points in the agent's frame (extractor option)")
+    p.add_argument("--no-masked-targets", action="store_true", help="TD targets over all next actions")
+    p.add_argument("--trail", action="store_true", help="env option: the visited cells as points")
+    p.add_argument("--time-feature", action="store_true", help="env option: the time left on the agent row")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
+    print(run(args))
+
+
+def run(args) -> dict:
+    """Train and evaluate one configuration; returns the figures."""
     warnings.simplefilter("ignore")
     algo = ALGOS[args.algo]
     pk = {"features_extractor_kwargs": dict(EX, egocentric=args.egocentric), "net_arch": [64]}
     kw = dict(learning_starts=300, buffer_size=20_000, batch_size=32, learning_rate=args.lr, train_freq=2,
               gradient_steps=1, target_update_interval=300, exploration_fraction=0.5, exploration_final_eps=0.05,
-              seed=args.seed, gamma=0.95)
+              seed=args.seed, gamma=0.95, masked_targets=not args.no_masked_targets)
+    env_kw = {**KW, "trail": args.trail, "time_feature": args.time_feature}
+    if args.trail:  # the trail gets rows of its own: the map keeps the same 192-point budget
+        env_kw.update(trail_points=32, max_points=KW["max_points"] + 32)
     if algo is MaskedQRDQN:
         pk["n_quantiles"] = 16
     if algo is Rainbow:
@@ -76,14 +90,14 @@ def main(argv=None) -> None:
     if args.no_side or args.side_fraction is not None:
         kw["replay_buffer_kwargs"] = {"side_fraction": 0.0 if args.no_side else args.side_fraction}
     rng = np.random.default_rng(0)
-    random_ret, _ = evaluate(lambda o, m: int(rng.choice(np.flatnonzero(m))))
-    env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**KW)), n_envs=1, seed=args.seed)
+    random_ret, _ = evaluate(lambda o, m: int(rng.choice(np.flatnonzero(m))), env_kw=env_kw)
+    env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**env_kw)), n_envs=1, seed=args.seed)
     model = algo("PointCloudPolicy", env, policy_kwargs=pk, **kw)
     t0 = time.time()
     model.learn(args.steps)
-    ret, rot = evaluate(lambda o, m: int(model.predict(o, deterministic=True, action_masks=m)[0]))
-    print(f"{args.algo} {vars(args)}: return {ret:.1f} (random legal {random_ret:.1f}), "
-          f"rotations {rot:.0%}, {time.time() - t0:.0f} s")
+    ret, rot = evaluate(lambda o, m: int(model.predict(o, deterministic=True, action_masks=m)[0]), env_kw=env_kw)
+    return {"return": round(ret, 2), "random_legal": round(random_ret, 2), "rotations": round(rot, 3),
+            "seconds": round(time.time() - t0, 1), **vars(args)}
 
 
 if __name__ == "__main__":

@@ -6,11 +6,16 @@
 # README), the paper's exploration and Rainbow settings scaled to a CPU budget.
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
-  n_timesteps: !!float 1.5e5
-  # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65). The zoo
-  # replaces this whole dict when --env-kwargs is given, so add max_episode_steps:100 there too.
+  n_timesteps: !!float 1e5
+  # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
+  # the episode memory: the trail of visited cells and the time left (time_horizon = the
+  # episode length, which gym.make's max_episode_steps does not pass to the env). The zoo
+  # replaces this whole dict when --env-kwargs is given, so repeat all four there.
   env_kwargs:
     max_episode_steps: 100
+    trail: true
+    time_feature: true
+    time_horizon: 100
   env_wrapper:
     - sb3_pointcloud.wrappers.CollisionFreeWrapper:
         on_illegal: collide  # the zoo's EvalCallback predicts without masks
@@ -21,8 +26,7 @@ SearchCoverage-v0: &cpu
   buffer_size: 100000
   learning_starts: 5000
   batch_size: 32
-  # 0.95: the same level late, much faster early (masked training evals at 10k / 50k / mean of
-  # 110k-150k: 240 / 260 / 305 with 0.95, 57 / 212 / 303 with 0.99; README "The main job")
+  # 0.95: the same level late, much faster early (docs/results.md, "The main job")
   gamma: 0.95
   train_freq: 4
   gradient_steps: 1
@@ -33,8 +37,8 @@ SearchCoverage-v0: &cpu
   n_steps: 3
   prioritized: true
   # side_fraction=0: collisions stay out of C51's batches. Mixed in (even 3 %), their delta-at-0
-  # targets dominate the cross-entropy and the policy collapses to turning in place (tiny
-  # config: 30 vs 175; scripts/tiny_learning.py). The masks keep collisions out at run time.
+  # targets dominate the cross-entropy and the policy collapses to turning in place
+  # (docs/results.md). The masks keep collisions out at run time.
   replay_buffer_kwargs: "dict(alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0)"
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True), optimizer_kwargs=dict(eps=1.5e-4))"
 

@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import yaml
 
@@ -311,3 +312,34 @@ def test_shipped_cpu_sections_use_the_extractors_cpu_preset():
             assert ex == expected, (algo, env_id)
             checked += 1
     assert checked == 9
+
+
+@pytest.mark.parametrize("masked", [True, False])
+def test_enjoy_plays_the_masked_policy_unless_told_otherwise(masked):
+    """The zoo's enjoy calls predict(obs) without masks; under patched_zoo(inference=True) our
+    models take them from the env that enjoy made (rl_zoo3's create_test_env)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from envs.search_coverage import SearchCoverageEnv
+    from sb3_pointcloud import CollisionFreeWrapper
+    from sb3_pointcloud.zoo_patches import PlayEnv
+
+    kw = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 20}
+    env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**kw)), seed=0)
+    obs = env.reset()
+    while env.env_method("action_masks")[0][0]:  # turn until "forward" is illegal
+        obs, *_ = env.step(np.array([4]))
+    with patched_zoo(inference=True, masked=masked):
+        from rl_zoo3 import enjoy, utils
+
+        assert enjoy.create_test_env.__name__ == "make"  # the remembering wrapper
+        PlayEnv.env = env  # what the patched create_test_env records
+        cls = utils.ALGOS["masked_dqn"]
+        model = cls("PointCloudPolicy", env, buffer_size=10, learning_starts=0, seed=0, policy_kwargs=dict(
+            net_arch=[16], features_extractor_kwargs=dict(arch="Cs16h2", k=8, embed_dim=8, block_dims=(16,),
+                                                          attn_dim=16)))
+        _always_forward(model)
+        action, _ = model.predict(obs, deterministic=True)
+    assert PlayEnv.env is None  # forgotten on exit
+    legal = env.env_method("action_masks")[0]
+    assert legal[int(action[0])] == masked  # masked: a legal turn; unmasked: forward, into the wall
