@@ -6,10 +6,7 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: setup test bench train clean
 
-ALGO  ?= rainbow
-STEPS ?= 100000
-PARAMS ?=
-RUNS  := logs/main/$(ALGO)
+STEPS ?= 80000
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -33,22 +30,19 @@ bench: $(STAMP)
 	$(PY) benchmarks/learner_update.py
 	$(PY) benchmarks/replay_memory.py
 
-# The main job: train the CPU preset (progress bar, periodic masked evaluation, checkpoints),
-# then the paper's protocol against the baselines for the final model and the zoo's best_model:
-# deterministic (results/main) and with the episode memory of --break-loops (results/main_break_loops).
-# `make train ALGO=masked_dqn STEPS=200000 PARAMS="-params gamma:0.99"` changes it; an interrupted
-# run resumes with `make train RESUME=logs/main/rainbow/SearchCoverage-v0_1` (-n stays the total).
-MAIN_ENV := --env SearchCoverage-v0
-LAST_RUN  = $$(ls -dv $(RUNS)/SearchCoverage-v0_* | tail -1)
+# The main job: train the shipped CPU preset (zoo_configs/rainbow.yml) for SEEDS (one thread
+# each, checkpoints, resumable: rerun the same command after a kill), then the paper's protocol
+# (100 layouts x 100 steps) on each seed's final model against greedy, plain play
+# (results/main_seeds) and with the test-time loop breaker (results/main_seeds_break_loops),
+# and the report over seeds (rliable IQM, probability of improvement over greedy).
+SEEDS ?= 0 1 2
+SEED_ZIPS = $(foreach s,$(SEEDS),logs/main_seeds/seed$(s)/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip)
 EVAL      = $(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100
 train: $(STAMP)
-	$(PY) -m sb3_pointcloud train --algo $(ALGO) $(MAIN_ENV) -n $(STEPS) -f logs/main $(PARAMS) \
-		--progress --eval-freq 10000 --eval-episodes 10 --save-freq 50000 --seed 0 \
-		$(if $(RESUME),-i $(RESUME)/checkpoint/model.zip)
-	d=$(LAST_RUN); $(EVAL) --out results/main \
-		--agents greedy frontier lawnmower random $$d/SearchCoverage-v0.zip $$d/best_model.zip
-	d=$(LAST_RUN); $(EVAL) --out results/main_break_loops --break-loops \
-		--agents greedy $$d/SearchCoverage-v0.zip $$d/best_model.zip
+	STEPS=$(STEPS) PY=$(PY) bash scripts/main_seeds.sh $(SEEDS)
+	$(EVAL) --out results/main_seeds --agents greedy $(SEED_ZIPS)
+	$(PY) scripts/main_report.py results/main_seeds --reference greedy --models '*seed*'
+	$(EVAL) --out results/main_seeds_break_loops --break-loops --agents greedy $(SEED_ZIPS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

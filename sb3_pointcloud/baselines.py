@@ -78,11 +78,15 @@ class RandomLegal(Baseline):
         return int(self.rng.choice(np.flatnonzero(_attr(self.env, "action_masks")())))
 
 
+LOOKAHEAD_MAX_DEPTH = 4  # 6^k action sequences per step: 1,296 at k = 4, minutes per episode
+
+
 class Lookahead(Baseline):
     def __init__(self, env, k: int = 2) -> None:
         super().__init__(env)
-        if not isinstance(k, int) or k < 1:
-            raise ValueError(f"k must be an integer >= 1, got {k!r}")
+        if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= LOOKAHEAD_MAX_DEPTH:
+            raise ValueError(f"lookahead depth k must be an integer in [1, {LOOKAHEAD_MAX_DEPTH}] (it tries 6^k "
+                             f"sequences per step), got {k!r}")
         self.k = k
         self.name = f"lookahead-{k}"
 

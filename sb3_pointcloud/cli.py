@@ -49,6 +49,25 @@ def make_env(env_id: str, env_kwargs: dict, steps: int | None = None):
         raise SystemExit(f"--env {env_id!r}: {err}") from None
 
 
+def check_out_dir(flag: str, path: str) -> None:
+    """Refuse an output folder that is a file or cannot be made, before any work starts."""
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise SystemExit(f"{flag} {path!r} is a file; it must be a folder (it gets several files)")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as err:
+        raise SystemExit(f"{flag} {path!r}: cannot create the folder ({err.strerror})") from None
+    if not os.access(path, os.W_OK):
+        raise SystemExit(f"{flag} {path!r}: the folder is not writable")
+
+
+def check_out_file(flag: str, path: str) -> None:
+    """Refuse an output file path that is a folder or whose folder cannot be made."""
+    if os.path.isdir(path):
+        raise SystemExit(f"{flag} {path!r} is a folder; give a file name such as training.png")
+    check_out_dir(flag, os.path.dirname(os.path.abspath(path)))
+
+
 def cmd_evaluate(args) -> int:
     from tqdm.auto import tqdm
 
@@ -56,6 +75,7 @@ def cmd_evaluate(args) -> int:
 
     if not 0.0 <= args.epsilon <= 1.0:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    check_out_dir("--out", args.out)
     env_kwargs = parse_kwargs(args.env_kwargs)
     try:
         labels = agent_labels(args.agents)
@@ -97,6 +117,7 @@ def cmd_evaluate(args) -> int:
 def cmd_plot_training(args) -> int:
     from .plots import plot_training
 
+    check_out_file("--out", args.out)
     try:
         plot_training(args.logdirs, args.out)
     except ValueError as err:
@@ -109,6 +130,7 @@ def cmd_record_episode(args) -> int:
     from .evaluation import _accepts_masks, load_agent
     from .plots import plot_episode, write_gif, write_ply
 
+    check_out_dir("--out", args.out)
     env = make_env(args.env, {**parse_kwargs(args.env_kwargs), "render_mode": "rgb_array"}, args.steps)
     agent = load_agent(args.agent, env, seed=args.seed)
     obs, info = env.reset(seed=args.seed)
@@ -236,6 +258,14 @@ def run_zoo(command: str, argv: list[str]) -> int:
 
 def _zoo_train(argv: list[str], algo: str, zoo) -> int:
     preset, arch = _pop_option(argv, "--preset"), _pop_option(argv, "--arch")
+    n = _option(argv, "-n", "--n-timesteps")
+    if n is not None:
+        try:
+            ok = int(n) >= 1
+        except ValueError:
+            ok = False
+        if not ok:  # the zoo reads any n < 1 as "the config's", silently
+            raise SystemExit(f"-n/--n-timesteps must be an integer >= 1 (or left out for the config's), got {n!r}")
     if "--conf-file" not in argv and "-conf" not in argv and algo in zoo.ZOO_ALGOS:
         env_id = _option(argv, "--env", default="CartPole-v1")
         try:

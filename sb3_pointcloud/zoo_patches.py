@@ -11,6 +11,10 @@ runs ``train`` / ``enjoy`` / ``record-video``:
   :mod:`sb3_pointcloud.callbacks` (unchanged behaviour for models that are not ours);
 - ``rl_zoo3.exp_manager.ExperimentManager.learn`` keeps a resumed model's step count (``-i``):
   ``-n`` stays the run's total;
+- ``ExperimentManager._preprocess_hyperparams`` gives the evaluation env the config's
+  ``env_kwargs`` too: the zoo's own code gives them to the training env only, unless
+  ``--env-kwargs`` is on the command line, so its evaluations ran another env (65-step
+  episodes, no memory options) than the one trained on;
 - for ``enjoy`` / ``record-video``, ``create_test_env`` (in ``rl_zoo3.utils`` and
   ``rl_zoo3.enjoy``) remembers the env it makes, so that our models play masked, as
   ``evaluate`` does: the policy that is deployed (``masked=False``: the unmasked argmax).
@@ -33,6 +37,7 @@ PATCHED = (
     ("rl_zoo3.exp_manager", "EvalCallback", type),
     ("rl_zoo3.exp_manager", "TrialEvalCallback", type),
     ("rl_zoo3.exp_manager", "ExperimentManager.learn", None),
+    ("rl_zoo3.exp_manager", "ExperimentManager._preprocess_hyperparams", None),
 )
 PATCHED_FOR_PLAY = (
     ("rl_zoo3.utils", "create_test_env", None),
@@ -115,6 +120,7 @@ def patched_zoo(inference: bool = False, masked: bool = True):
     _, _, zoo_algos = _resolve("rl_zoo3.utils", "ALGOS")
     _, _, samplers = _resolve("rl_zoo3.hyperparams_opt", "HYPERPARAMS_SAMPLER")
     manager, _, zoo_learn = _resolve("rl_zoo3.exp_manager", "ExperimentManager.learn")
+    _, _, zoo_preprocess = _resolve("rl_zoo3.exp_manager", "ExperimentManager._preprocess_hyperparams")
     exp_manager = importlib.import_module("rl_zoo3.exp_manager")
     saved_attrs = {"EvalCallback": exp_manager.EvalCallback, "TrialEvalCallback": exp_manager.TrialEvalCallback}
     saved_entries = [(d, {k: d[k] for k in new if k in d}, list(new)) for d, new in
@@ -124,6 +130,7 @@ def patched_zoo(inference: bool = False, masked: bool = True):
     exp_manager.EvalCallback = MaskedEvalCallback
     exp_manager.TrialEvalCallback = MaskedTrialEvalCallback
     manager.learn = _continuing_learn(zoo_learn)
+    manager._preprocess_hyperparams = _eval_env_gets_config_kwargs(zoo_preprocess)
     try:
         yield
     finally:
@@ -131,12 +138,26 @@ def patched_zoo(inference: bool = False, masked: bool = True):
             setattr(owner, name, original)
         PlayEnv.env = None
         manager.learn = zoo_learn
+        manager._preprocess_hyperparams = zoo_preprocess
         for name, value in saved_attrs.items():
             setattr(exp_manager, name, value)
         for d, before, added in saved_entries:
             for k in added:
                 d.pop(k, None)
             d.update(before)
+
+
+def _eval_env_gets_config_kwargs(zoo_preprocess):
+    """``_preprocess_hyperparams`` after which, with no ``--eval-env-kwargs`` given, the
+    evaluation env uses the same ``env_kwargs`` as the training env (the config's included)."""
+
+    def preprocess(self, *args, **kwargs):
+        out = zoo_preprocess(self, *args, **kwargs)
+        if getattr(self, "_eval_env_kwargs_args", None) is None:
+            self.eval_env_kwargs = self.env_kwargs
+        return out
+
+    return preprocess
 
 
 def _remembering(create_test_env):

@@ -1,19 +1,19 @@
 #!/usr/bin/env bash
 # The main job over training seeds: train the shipped Rainbow CPU preset (zoo_configs/rainbow.yml)
 # once per seed, one thread each, resumable (a killed seed resumes from its checkpoint).
-#   bash scripts/main_seeds.sh 0 1 2        # logs in logs/main_seeds/rainbow/SearchCoverage-v0_<seed+1>
+#   STEPS=80000 bash scripts/main_seeds.sh 0 1 2   # logs in logs/main_seeds/seed<S>/rainbow/SearchCoverage-v0_1
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
-STEPS=${STEPS:-100000}
+STEPS=${STEPS:-80000}
 for seed in "$@"; do
     run=logs/main_seeds/seed$seed
+    if [ -f "$run/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip" ]; then
+        echo "seed $seed already trained"; continue
+    fi
     resume=()
     if [ -f "$run/rainbow/SearchCoverage-v0_1/checkpoint/model.zip" ]; then
         resume=(-i "$run/rainbow/SearchCoverage-v0_1/checkpoint/model.zip")
-    fi
-    if [ -f "$run/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip" ] && [ ${#resume[@]} -eq 0 ]; then
-        echo "seed $seed already trained"; continue
     fi
     OMP_NUM_THREADS=1 $PY -m sb3_pointcloud train --algo rainbow --env SearchCoverage-v0 -n "$STEPS" -f "$run" \
         --eval-freq 10000 --eval-episodes 10 --seed "$seed" --num-threads 1 "${resume[@]}"

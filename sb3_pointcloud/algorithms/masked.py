@@ -19,6 +19,32 @@ from ..buffers import PointCloudReplayBuffer
 _EPISODE_KEYS = ("targets_found", "floor_found", "n_points")
 
 
+def validate_masks(action_masks, n_actions: int, n_rows: int | None = None) -> np.ndarray:
+    """Action masks as a (rows, A) bool array, or a ValueError naming what is wrong.
+
+    Accepted: shape (A,) or (rows, A); booleans, or numbers that are all 0 or 1; at least one
+    legal action per row. ``n_rows``, when given, is the number of observations.
+    """
+    arr = np.asarray(action_masks)
+    if arr.dtype == object or not (arr.dtype == bool or np.issubdtype(arr.dtype, np.number)):
+        raise ValueError(f"action_masks must be booleans or 0/1 numbers, got dtype {arr.dtype}")
+    if arr.ndim == 1:
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[1] != n_actions or (n_rows is not None and arr.shape[0] != n_rows):
+        want = f"({n_actions},) or ({n_rows if n_rows is not None else 'n_envs'}, {n_actions})"
+        raise ValueError(f"action_masks must have shape {want}, got {np.asarray(action_masks).shape}")
+    if arr.dtype != bool:
+        if not np.isin(arr, (0, 1)).all():
+            bad = arr[~np.isin(arr, (0, 1))].ravel()[:3].tolist()
+            raise ValueError(f"action_masks must be booleans or 0/1 (True = legal), got values such as {bad}; "
+                             "an index list of legal actions is not a mask")
+        arr = arr.astype(bool)
+    empty = np.flatnonzero(~arr.any(axis=1))
+    if len(empty):
+        raise ValueError(f"action_masks row {int(empty[0])} allows no action: at least one must be legal")
+    return arr
+
+
 class MaskedMixin:
     """Needs ``self._q_values(obs_tensor) -> (B, A)``; used with DQN-like algorithms."""
 
@@ -50,12 +76,13 @@ class MaskedMixin:
         if action_masks is None:
             return super().predict(observation, state, episode_start, deterministic)
         self.policy.set_training_mode(False)
-        masks = np.asarray(action_masks, dtype=bool).reshape(-1, self.action_space.n)
+        vectorized = self.policy.is_vectorized_observation(observation)
+        n_rows = len(observation) if vectorized else 1
+        masks = validate_masks(action_masks, int(self.action_space.n), n_rows)
         actions = self.masked_argmax(observation, masks)
         if not deterministic:
             explore = np.random.random(len(masks)) < self.exploration_rate
             actions = np.where(explore, self._random_legal(masks), actions)
-        vectorized = self.policy.is_vectorized_observation(observation)
         return (actions if vectorized else actions[0]), state
 
     # ------------------------------------------------------------------------- rollout

@@ -6,7 +6,7 @@
 # README), the paper's exploration and Rainbow settings scaled to a CPU budget.
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 8e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
   # episode length, which gym.make's max_episode_steps does not pass to the env). The zoo

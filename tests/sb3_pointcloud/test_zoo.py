@@ -1,5 +1,6 @@
 """rl_zoo3 integration: subprocess runs of train, enjoy, optimize and resume on a tiny env."""
 
+import argparse
 import os
 import subprocess
 import sys
@@ -343,3 +344,21 @@ def test_enjoy_plays_the_masked_policy_unless_told_otherwise(masked):
     assert PlayEnv.env is None  # forgotten on exit
     legal = env.env_method("action_masks")[0]
     assert legal[int(action[0])] == masked  # masked: a legal turn; unmasked: forward, into the wall
+
+
+def test_the_eval_env_gets_the_configs_env_kwargs():
+    """rl_zoo3 gives a config's env_kwargs to the training env only (unless --env-kwargs is
+    given); under patched_zoo the evaluation env gets them too."""
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    from envs.contract import ObsLayout
+
+    conf = zoo.config_path("rainbow")
+    with patched_zoo():
+        manager = ExperimentManager(argparse.Namespace(), "rainbow", "SearchCoverage-v0", "logs", config=conf)
+        hyperparams, _ = manager.read_hyperparameters()
+        manager._preprocess_hyperparams(hyperparams)
+        assert manager.eval_env_kwargs == manager.env_kwargs
+        assert manager.env_kwargs["trail"] and manager.env_kwargs["time_horizon"] == 100
+        env = manager.create_envs(1, eval_env=True, no_log=True)
+    assert ObsLayout.from_shape(env.observation_space.shape) == ObsLayout(trail=True, time_feature=True)
