@@ -32,6 +32,10 @@ def _non_negative(name: str, value: Any) -> None:
         raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
 
 
+MAX_RAYS = 4_000_000  # rays per scan (640 x 380 = 243,200 is the paper's Kinect)
+MAX_VOXEL_KEYS = 20_000_000  # dense voxel grid cells over all classes (about 33 bytes each)
+
+
 def _int_at_least(name: str, value: Any, low: int) -> None:
     if not isinstance(value, (int,)) or isinstance(value, bool) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -107,6 +111,9 @@ class SensorConfig:
         for v in (w, h):
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"sensor_resolution must be two positive integers, got {res!r}")
+        if w * h > MAX_RAYS:
+            raise ValueError(f"sensor_resolution {res!r} casts {w * h:,} rays per scan; at most {MAX_RAYS:,} "
+                             "(each ray array is several bytes per ray, per heading)")
         object.__setattr__(self, "fov", fov)
         object.__setattr__(self, "resolution", (int(w), int(h)))
         _positive("sensor_min_range", self.min_range)
@@ -116,10 +123,10 @@ class SensorConfig:
                 f"sensor_max_range must exceed sensor_min_range, got {self.max_range!r} <= {self.min_range!r}"
             )
         _positive("sensor_height", self.height)
-        if not isinstance(self.pitch, (int, float)) or not -90.0 < self.pitch < 90.0:
+        if not isinstance(self.pitch, (int, float)) or isinstance(self.pitch, bool) or not -90.0 < self.pitch < 90.0:
             raise ValueError(f"sensor_pitch must lie in (-90, 90) degrees, got {self.pitch!r}")
         _non_negative("depth_noise", self.depth_noise)
-        if not isinstance(self.dropout, (int, float)) or not 0.0 <= self.dropout < 1.0:
+        if not isinstance(self.dropout, (int, float)) or isinstance(self.dropout, bool) or not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must lie in [0, 1), got {self.dropout!r}")
 
     @property
@@ -170,7 +177,8 @@ class MemoryConfig:
         for name in ("trail", "time_feature"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        if not isinstance(self.trail_decay, (int, float)) or not 0.0 < self.trail_decay <= 1.0:
+        if not isinstance(self.trail_decay, (int, float)) or isinstance(self.trail_decay, bool) \
+                or not 0.0 < self.trail_decay <= 1.0:
             raise ValueError(f"trail_decay must lie in (0, 1], got {self.trail_decay!r}")
         _int_at_least("trail_points", self.trail_points, 1)
         if self.time_horizon is not None:

@@ -10,6 +10,7 @@ from gymnasium import spaces
 
 from .config import (
     FLOOR,
+    MAX_VOXEL_KEYS,
     OBSTACLE,
     TARGET,
     WALL,
@@ -28,6 +29,7 @@ from .contract import (
     ObsLayout,
     heading_vector,
     next_pose,
+    scale,
     to_normalised,
 )
 from .scene import Layout, check_capacity, layout_from_options, occupancy, sample_layout, static_scene
@@ -195,6 +197,18 @@ class SearchCoverageEnv(gym.Env):
         check_capacity(self.static, cfg.scene)
         nx, ny = self.static.shape
         z_top = max(cfg.scene.wall_height, cfg.scene.target_height, cfg.scene.obstacle_height, cfg.sensor.height)
+        # Coordinates are divided by half the grid's longer side: a height above it would put
+        # points outside the observation's Box [-1, 1].
+        half = scale((nx, ny))
+        for name, value in (("sensor_height", cfg.sensor.height), ("target_height", cfg.scene.target_height),
+                            ("wall_height", cfg.scene.wall_height)):
+            if value > half:
+                raise ValueError(f"{name}={value!r} is above {half} cells, half the longer side of scene {scene!r}: "
+                                 "its points would fall outside the observation's [-1, 1] box")
+        n_keys = VoxelMap.key_count((nx, ny, z_top), cfg.map)
+        if n_keys > MAX_VOXEL_KEYS:
+            raise ValueError(f"background_voxel={background_voxel!r} / target_voxel={target_voxel!r} make {n_keys:,} "
+                             f"voxel cells for scene {scene!r}; at most {MAX_VOXEL_KEYS:,}: use larger voxels")
         self.map = VoxelMap((nx, ny, z_top), cfg.map)
         floor_cells = np.argwhere(~self.static.walls)
         n_floor = len(background_keys_of_cells(self.map, floor_cells, FLOOR))

@@ -37,6 +37,13 @@ DROP_PRIORITY = (WALL, OBSTACLE, FLOOR, TARGET)
 class VoxelMap:
     """Occupancy of the class grids over the box ``[0, nx] x [0, ny] x [0, z_top]``."""
 
+    @staticmethod
+    def key_count(extent, cfg) -> int:
+        """How many voxel cells (all classes) a map of ``extent`` would allocate."""
+        bg = math.prod(math.floor(e / cfg.background_voxel) + 1 for e in extent)
+        tg = math.prod(math.floor(e / cfg.target_voxel) + 1 for e in extent)
+        return 3 * bg + tg
+
     def __init__(self, extent: tuple[float, float, float], cfg: MapConfig) -> None:
         self.cfg = cfg
         self.extent = tuple(float(e) for e in extent)

@@ -161,8 +161,15 @@ def _eval_env_gets_config_kwargs(zoo_preprocess):
 
 
 def _remembering(create_test_env):
-    def make(*args, **kwargs):
-        PlayEnv.env = create_test_env(*args, **kwargs)
+    """``create_test_env`` that remembers its env and, like the training run, builds it with the
+    saved config's ``env_kwargs`` under the explicit ones (``record_video`` reads only
+    ``args.yml``, so a model trained with memory options met an env without them)."""
+
+    def make(env_id, *args, **kwargs):
+        hyperparams = kwargs.get("hyperparams") or {}
+        if "env_kwargs" in hyperparams:
+            kwargs["env_kwargs"] = {**(hyperparams.pop("env_kwargs") or {}), **(kwargs.get("env_kwargs") or {})}
+        PlayEnv.env = create_test_env(env_id, *args, **kwargs)
         return PlayEnv.env
 
     return make

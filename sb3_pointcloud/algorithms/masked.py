@@ -55,8 +55,12 @@ class MaskedMixin:
 
     # ------------------------------------------------------------------------- masks
     def _env_masks(self) -> np.ndarray:
-        masks = np.stack(self.env.env_method("action_masks")).astype(bool)  # (n_envs, A)
-        return masks
+        try:
+            raw = self.env.env_method("action_masks")
+        except AttributeError:
+            raise TypeError(f"{type(self).__name__} needs an env with action_masks() (sb3-contrib's convention): wrap it "
+                            "in sb3_pointcloud.CollisionFreeWrapper or sb3_contrib's ActionMasker") from None
+        return validate_masks(np.stack(raw), int(self.action_space.n), self.env.num_envs)  # (n_envs, A)
 
     def masked_argmax(self, observation: np.ndarray, masks: np.ndarray) -> np.ndarray:
         obs_t, vectorized = self.policy.obs_to_tensor(observation)

@@ -86,3 +86,54 @@ def test_bad_cli_arguments_fail_before_any_work(args, message, tmp_path):
     out = _cli(*args, cwd=tmp_path)
     assert out.returncode != 0 and re.search(message, out.stderr), out.stderr[-2000:]
     assert (tmp_path / "afile").read_text() == "keep me"
+
+
+ENV_CASES = [
+    ({"sensor_height": 7.0}, "sensor_height=7.0 is above 6.5 cells"),
+    ({"sensor_height": 10}, "sensor_height=10 is above"),
+    ({"target_height": 6.6}, "target_height=6.6 is above"),
+    ({"wall_height": 9.0}, "wall_height=9.0 is above"),
+    ({"background_voxel": 1e-4}, "background_voxel=0.0001"),
+    ({"target_voxel": 1e-3}, "target_voxel=0.001"),
+    ({"sensor_resolution": (100000, 100000)}, "sensor_resolution"),
+    ({"sensor_pitch": True}, "sensor_pitch"),
+    ({"dropout": True}, "dropout"),
+    ({"trail": True, "trail_decay": True}, "trail_decay"),
+    ({"trail": 1}, "trail must be True or False"),
+    ({"time_feature": "yes"}, "time_feature must be True or False"),
+    ({"time_feature": True, "max_episode_steps": None}, "time_horizon"),
+    ({"time_feature": True, "time_horizon": 0}, "time_horizon"),
+    ({"trail": True, "trail_points": 0}, "trail_points"),
+    ({"max_points": 100}, "max_points=100 is too small"),
+    ({"n_targets": -1}, "n_targets"),
+    ({"sensor_max_range": 0.2}, "sensor_max_range must exceed"),
+    ({"collision_reward": float("nan")}, "collision_reward"),
+    ({"render_mode": "human"}, "render_mode"),
+]
+
+
+@pytest.mark.parametrize("kwargs, message", ENV_CASES, ids=[str(k) for k, _ in ENV_CASES])
+def test_bad_env_arguments_name_the_argument(kwargs, message):
+    from envs.search_coverage import SearchCoverageEnv
+
+    with pytest.raises(ValueError, match=re.escape(message)):
+        SearchCoverageEnv(**{"sensor_resolution": (8, 6), **kwargs})
+
+
+def test_observations_stay_inside_their_box_for_random_valid_configurations():
+    from envs.search_coverage import SearchCoverageEnv
+
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        kw = {"sensor_resolution": (24, 16), "sensor_height": float(rng.uniform(0.3, 6.5)),
+              "sensor_pitch": float(rng.uniform(-60, 60)), "target_height": float(rng.uniform(0.5, 6.5)),
+              "wall_height": float(rng.uniform(0.3, 6.5)), "trail": bool(rng.random() < 0.5),
+              "time_feature": bool(rng.random() < 0.5), "time_horizon": 20, "max_points": 512,
+              "scene": str(rng.choice(["one_room", "clutter"]))}
+        env = SearchCoverageEnv(**kw)
+        obs, _ = env.reset(seed=int(rng.integers(1000)))
+        for _ in range(25):
+            assert env.observation_space.contains(obs), kw
+            obs, _, term, trunc, _ = env.step(int(rng.choice(np.flatnonzero(env.action_masks()))))
+            if term or trunc:
+                obs, _ = env.reset()

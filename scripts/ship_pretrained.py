@@ -1,0 +1,46 @@
+"""Copy a trained zoo run into pretrained/, laid out as rl-baselines3-zoo's rl-trained-agents.
+
+    python scripts/ship_pretrained.py logs/main_seeds/seed1/rainbow/SearchCoverage-v0_1 \
+        --algo rainbow --env SearchCoverage-v0
+
+gives ``pretrained/<algo>/<env>_1/<env>.zip`` (the final model; SB3's zip holds no replay
+buffer) and ``pretrained/<algo>/<env>_1/<env>/{config.yml,args.yml}``, which ``enjoy -f
+pretrained`` reads. Nothing else of the run is copied.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run", help="a zoo run folder, e.g. logs/rainbow/SearchCoverage-v0_1")
+    p.add_argument("--algo", default="rainbow")
+    p.add_argument("--env", default="SearchCoverage-v0")
+    p.add_argument("--out", default="pretrained")
+    a = p.parse_args()
+    model = os.path.join(a.run, f"{a.env}.zip")
+    stats = os.path.join(a.run, a.env)
+    for path in (model, os.path.join(stats, "config.yml"), os.path.join(stats, "args.yml")):
+        if not os.path.isfile(path):
+            raise SystemExit(f"{path!r} is missing: give a finished zoo run of --env {a.env}")
+    dest = os.path.join(a.out, a.algo, f"{a.env}_1")
+    tmp = dest + ".tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(os.path.join(tmp, a.env))
+    shutil.copy2(model, os.path.join(tmp, f"{a.env}.zip"))
+    for name in ("config.yml", "args.yml"):
+        shutil.copy2(os.path.join(stats, name), os.path.join(tmp, a.env, name))
+    shutil.rmtree(dest, ignore_errors=True)
+    os.replace(tmp, dest)
+    size = os.path.getsize(os.path.join(dest, f"{a.env}.zip"))
+    print(f"wrote {dest} ({size / 1e6:.2f} MB model)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,53 @@
+"""The shipped agent (pretrained/, rl-trained-agents layout): plain SB3 load, a masked episode,
+and the zoo's enjoy on it."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch as th
+
+ROOT = os.path.join(os.path.dirname(__file__), "..", "..")
+RUN = os.path.join(ROOT, "pretrained", "rainbow", "SearchCoverage-v0_1")
+MODEL = os.path.join(RUN, "SearchCoverage-v0.zip")
+
+
+def test_shipped_agent_is_laid_out_as_the_zoos_and_small():
+    for path in (MODEL, os.path.join(RUN, "SearchCoverage-v0", "config.yml"),
+                 os.path.join(RUN, "SearchCoverage-v0", "args.yml")):
+        assert os.path.isfile(path), path
+    assert os.path.getsize(MODEL) < 5e6
+
+
+def test_plain_sb3_load_plays_a_masked_episode():
+    import gymnasium as gym
+    from stable_baselines3 import DQN
+
+    import envs  # noqa: F401
+    from sb3_pointcloud.evaluation import model_env_options
+
+    model = DQN.load(MODEL, buffer_size=1, device="cpu")  # the plain SB3 API; C51Policy comes from its path
+    env = gym.make("SearchCoverage-v0", max_episode_steps=100, **model_env_options(MODEL, 100))
+    assert env.observation_space.shape == model.observation_space.shape
+    obs, info = env.reset(seed=12345)
+    total, steps, done = 0.0, 0, False
+    while not done:
+        with th.no_grad():
+            q = model.q_net(th.as_tensor(obs)[None])[0].numpy()  # expected Q per action
+        a = int(np.argmax(np.where(info["action_mask"] > 0, q, -np.inf)))
+        obs, r, term, trunc, info = env.step(a)
+        total, steps, done = total + r, steps + 1, term or trunc
+    assert not info["collided"] and steps == 100
+    assert total > 150  # random legal averages about 250 at 100 steps; this guards a broken load
+
+
+@pytest.mark.slow
+def test_zoo_enjoy_runs_the_shipped_agent_masked(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "sb3_pointcloud", "enjoy", "--algo", "rainbow", "--env",
+                          "SearchCoverage-v0", "-f", os.path.abspath(os.path.join(ROOT, "pretrained")), "-n", "120",
+                          "--no-render"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    lengths = [int(line.split()[-1]) for line in out.stdout.splitlines() if line.startswith("Episode Length")]
+    assert lengths and all(n == 100 for n in lengths), out.stdout[-2000:]  # masked: no wall ends an episode
