@@ -111,7 +111,8 @@ class SearchCoverageEnv(gym.Env):
     The paper gives none; chosen here: walls 0.85 cells (one 0.88 background voxel layer),
     cylinders 3.3 cells tall and 0.4 across (as in the paper), the sensor level at 1.6 cells
     (it sees the floor from 4.06 cells out, the top of a cylinder from 5). Full-coverage
-    counts are in ``docs/results.md`` (``scripts/calibrate.py``).
+    counts are in ``docs/results.md`` (``scripts/calibrate.py``). Heights above half the
+    grid's longer side are refused: their points would fall outside the observation's box.
 
     ## Speed
     The static view of each grid pose (walls and floor never move) is cast once per process

@@ -2,8 +2,9 @@
 
 The zoo's ``--save-freq`` saves models only, and its ``-i`` looks for ``replay_buffer.pkl``
 beside the model. This callback writes ``<log dir>/checkpoint/<name>.zip`` and
-``<log dir>/checkpoint/replay_buffer.pkl`` every ``save_freq`` steps, each through a
-temporary file and a rename, so a run killed at any moment leaves a complete checkpoint. It
+``<log dir>/checkpoint/replay_buffer.pkl`` every ``save_freq`` steps, as one pair: both are
+written to a new folder, and ``checkpoint`` (a symlink) is switched to it in one rename, so a
+run killed at any moment, or a full disk, leaves the previous complete pair. It
 saves at the start of the rollout after ``save_freq`` steps, when the model's step count and
 its replay buffer agree:
 
@@ -15,6 +16,8 @@ MaskedEvalCallback / MaskedTrialEvalCallback: the zoo's evaluation callbacks, wi
 from __future__ import annotations
 
 import os
+import shutil
+import time
 
 from rl_zoo3.callbacks import TrialEvalCallback
 from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
@@ -62,16 +65,39 @@ class ResumableCheckpoint(BaseCallback):
             self.save()
 
     def save(self) -> str:
-        folder = self._folder()
-        os.makedirs(folder, exist_ok=True)
-        model_path = os.path.join(folder, f"{self.name}.zip")
-        tmp = os.path.join(folder, f".tmp-{self.name}.zip")
-        self.model.save(tmp)
-        os.replace(tmp, model_path)
-        if getattr(self.model, "replay_buffer", None) is not None:
-            tmp_rb = os.path.join(folder, ".tmp-replay_buffer.pkl")
-            self.model.save_replay_buffer(tmp_rb)
-            os.replace(tmp_rb, os.path.join(folder, "replay_buffer.pkl"))
+        """Write the model and its replay buffer as one pair, and swap the pair in atomically.
+
+        Both go to a new folder ``checkpoint-<steps>-<ns>/``; then the symlink ``checkpoint`` is
+        pointed at it with one rename, and the previous folder is removed. A crash or a full disk
+        at any moment leaves ``checkpoint/`` holding the previous complete pair.
+        """
+        link = os.path.normpath(self._folder())
+        parent = os.path.dirname(os.path.abspath(link))
+        os.makedirs(parent, exist_ok=True)
+        if os.path.isdir(link) and not os.path.islink(link):  # an older plain folder: migrate it
+            os.replace(link, f"{link}-legacy")
+            os.symlink(os.path.basename(link) + "-legacy", link)
+        target = f"{link}-{self.num_timesteps}-{time.time_ns()}"  # never the folder in use
+        tmp = f"{target}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        os.makedirs(tmp)
+        try:
+            self.model.save(os.path.join(tmp, f"{self.name}.zip"))
+            if getattr(self.model, "replay_buffer", None) is not None:
+                self.model.save_replay_buffer(os.path.join(tmp, "replay_buffer.pkl"))
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)  # the previous pair stays in place
+            raise
+        os.replace(tmp, target)
+        previous = os.path.realpath(link) if os.path.islink(link) else None
+        new_link = f"{link}.tmp-link"
+        if os.path.lexists(new_link):
+            os.remove(new_link)
+        os.symlink(os.path.basename(target), new_link)
+        os.replace(new_link, link)  # the one atomic step
+        if previous and os.path.realpath(previous) != os.path.realpath(target):
+            shutil.rmtree(previous, ignore_errors=True)
+        model_path = os.path.join(link, f"{self.name}.zip")
         if self.verbose:
             print(f"checkpoint at {self.num_timesteps} steps: {model_path}")
         return model_path

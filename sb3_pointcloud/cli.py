@@ -256,6 +256,17 @@ def run_zoo(command: str, argv: list[str]) -> int:
         raise SystemExit(str(err)) from None
 
 
+def _check_resume(path: str) -> None:
+    """``-i``: the model must exist; say loudly when its replay buffer is not beside it (the zoo
+    would go on with an empty buffer without a word)."""
+    if not os.path.isfile(path):
+        raise SystemExit(f"-i {path!r}: no such model file")
+    buffer = os.path.join(os.path.dirname(path), "replay_buffer.pkl")
+    if not os.path.isfile(buffer):
+        print(f"WARNING: -i {path!r} has no replay_buffer.pkl beside it: training resumes with an EMPTY replay "
+              "buffer (learning_starts applies again only to a fresh run)", file=sys.stderr, flush=True)
+
+
 def _zoo_train(argv: list[str], algo: str, zoo) -> int:
     preset, arch = _pop_option(argv, "--preset"), _pop_option(argv, "--arch")
     n = _option(argv, "-n", "--n-timesteps")
@@ -276,6 +287,9 @@ def _zoo_train(argv: list[str], algo: str, zoo) -> int:
         argv += ["--conf-file", conf]
     elif preset or arch:
         raise SystemExit("--preset / --arch apply to our shipped configs; drop --conf-file to use them")
+    resume = _option(argv, "-i", "--trained-agent")
+    if resume:
+        _check_resume(resume)
     from rl_zoo3.train import train as zoo_train
 
     sys.argv = ["sb3-pointcloud train", *argv]

@@ -362,3 +362,81 @@ def test_the_eval_env_gets_the_configs_env_kwargs():
         assert manager.env_kwargs["trail"] and manager.env_kwargs["time_horizon"] == 100
         env = manager.create_envs(1, eval_env=True, no_log=True)
     assert ObsLayout.from_shape(env.observation_space.shape) == ObsLayout(trail=True, time_feature=True)
+
+
+def test_checkpoint_pair_survives_a_failed_buffer_write(tmp_path):
+    """A full disk (here: the buffer write raising) must leave the previous model + buffer pair."""
+    import pickle
+
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from envs.search_coverage import SearchCoverageEnv
+    from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN
+    from sb3_pointcloud.callbacks import ResumableCheckpoint
+
+    env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(40, 24), max_points=192)))
+    model = MaskedDQN("PointCloudPolicy", env, buffer_size=500, learning_starts=50, seed=0, policy_kwargs=dict(
+        net_arch=[8], features_extractor_kwargs=dict(arch="Cs16h2", k=8, embed_dim=8, block_dims=(8,), attn_dim=8)))
+    folder = tmp_path / "checkpoint"
+    cb = ResumableCheckpoint(save_freq=40, save_path=str(folder))
+    model.learn(90, callback=cb)  # checkpoints at the rollouts after 40 and 80 steps
+    first_steps = MaskedDQN.load(folder / "model.zip", buffer_size=1).num_timesteps
+    assert folder.is_symlink() and first_steps >= 80
+
+    def full_disk(path):
+        open(path, "wb").write(b"partial")
+        raise OSError(28, "No space left on device")
+
+    model.learn(40, reset_num_timesteps=False)  # on, past the checkpoint
+    model.save_replay_buffer = full_disk
+    with pytest.raises(OSError):
+        cb.save()
+    # The checkpoint is still the previous complete pair, model and buffer in step.
+    assert MaskedDQN.load(folder / "model.zip", buffer_size=1).num_timesteps == first_steps
+    with open(folder / "replay_buffer.pkl", "rb") as f:
+        assert pickle.load(f).size() == first_steps
+
+
+@pytest.mark.slow
+def test_kill_resume_save_kill_resume_through_the_cli(tmp_path):
+    """Twice over: a killed run resumes with -i, checkpoints again (the save that used to fail to
+    pickle), is killed again, and resumes from its own checkpoint with the step count and buffer."""
+    import pickle
+    import signal
+    import time
+
+    from sb3_pointcloud import MaskedDQN
+
+    ckpt = "[{'sb3_pointcloud.callbacks.ResumableCheckpoint': {'save_freq': 100}}]"
+    base = ["train", "--algo", "masked_dqn", *TINY, "-f", "logs", "--eval-freq", "-1", *_small_params("masked_dqn"),
+            f"callback:{ckpt}", "-n", "100000"]
+
+    def run_until_checkpoint(extra, run_id, after_steps):
+        proc = subprocess.Popen([sys.executable, "-m", "sb3_pointcloud", *base, *extra], cwd=tmp_path,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        folder = tmp_path / "logs" / "masked_dqn" / f"SearchCoverage-v0_{run_id}" / "checkpoint"
+        deadline = time.time() + 300
+        steps = 0
+        while time.time() < deadline and proc.poll() is None:
+            if (folder / "model.zip").exists():
+                try:
+                    steps = MaskedDQN.load(folder / "model.zip", buffer_size=1).num_timesteps
+                except Exception:  # noqa: BLE001 - swapped under us; read again
+                    steps = 0
+                if steps >= after_steps:
+                    break
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGKILL)
+        _, err = proc.communicate()
+        assert steps >= after_steps, err[-3000:]
+        steps = MaskedDQN.load(folder / "model.zip", buffer_size=1).num_timesteps
+        with open(folder / "replay_buffer.pkl", "rb") as f:
+            size = pickle.load(f).size()
+        assert size == steps, "model and buffer are one pair"
+        return folder, steps
+
+    folder1, steps1 = run_until_checkpoint(["--seed", "2"], 1, 100)
+    folder2, steps2 = run_until_checkpoint(["-i", str(folder1 / "model.zip"), "--seed", "3"], 2, steps1 + 100)
+    assert steps2 > steps1  # the resumed run counted on and saved (no PicklingError)
+    folder3, steps3 = run_until_checkpoint(["-i", str(folder2 / "model.zip"), "--seed", "4"], 3, steps2 + 100)
+    assert steps3 > steps2

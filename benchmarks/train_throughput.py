@@ -1,0 +1,123 @@
+"""Env steps per second of the default training pipeline, and where the time goes.
+
+Builds the shipped default (``zoo_configs/rainbow.yml``, section ``SearchCoverage-v0``: the
+CPU preset, C51, PER, 3-step returns, masks, the env options) directly from the YAML, fills
+``--warmup`` steps, then times ``--steps`` env steps of ``learn()`` (training every
+``train_freq`` steps, as configured) and splits them:
+
+- acting: ``_sample_action`` without the masks (the greedy forward, any masked re-argmax);
+- masks: reading the envs' action masks;
+- env: ``VecEnv.step``;
+- add: ``replay_buffer.add`` (the codec's encode);
+- sample: ``replay_buffer.sample`` (sum tree, decode, n-step);
+- update: the rest of ``train()`` (forwards, backward, optimizer);
+- priorities: ``replay_buffer.update_priorities``;
+- other: callbacks, logging, SB3's loop.
+
+    python benchmarks/train_throughput.py --repeats 3 [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections import defaultdict
+from importlib import resources
+
+import gymnasium as gym
+import torch as th
+import yaml
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import envs  # noqa: F401
+from sb3_pointcloud import CollisionFreeWrapper, Rainbow
+
+
+def _timed(obj, name: str, bucket: str, acc: dict) -> None:
+    fn = getattr(obj, name)
+
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            acc[bucket] += time.perf_counter() - t0
+
+    setattr(obj, name, wrapper)
+
+
+def build(seed: int, learning_starts: int):
+    conf = yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))["SearchCoverage-v0"]
+    env_kwargs = conf.get("env_kwargs", {})
+    env = DummyVecEnv([lambda: CollisionFreeWrapper(gym.make("SearchCoverage-v0", **env_kwargs))])
+    skip = {"policy", "n_timesteps", "env_kwargs", "env_wrapper", "callback", "policy_kwargs", "replay_buffer_kwargs"}
+    kw = {k: v for k, v in conf.items() if k not in skip}
+    kw.update(learning_starts=learning_starts, seed=seed,
+              policy_kwargs=eval(conf["policy_kwargs"], {"dict": dict}),  # noqa: S307 - our YAML
+              replay_buffer_kwargs=eval(conf["replay_buffer_kwargs"], {"dict": dict}))  # noqa: S307
+    # The static views of every pose are cast once per process (about 15 s); a long run pays that
+    # once, so warm them here rather than time it. (A benchmark may reach into the env.)
+    base = env.envs[0].unwrapped
+    base.reset(seed=seed)
+    nx, ny = base.grid_shape
+    for x in range(nx):
+        for y in range(ny):
+            if not base.static.walls[x, y]:
+                for h in range(4):
+                    base.view._static_view((x, y, h))
+    return Rainbow(conf["policy"], env, **kw)
+
+
+def run(args) -> dict:
+    model = build(args.seed, args.warmup)
+    model.learn(args.warmup + 1)  # fill, past learning_starts, and compile nothing
+    acc: dict[str, float] = defaultdict(float)
+    inner: dict[str, float] = defaultdict(float)
+    buf = model.replay_buffer
+    _timed(model, "_env_masks", "masks", inner)
+    _timed(model, "_sample_action", "acting+masks", acc)
+    _timed(model.env, "step", "env", acc)
+    _timed(buf, "add", "add", acc)
+    _timed(buf, "sample", "sample", inner)
+    _timed(buf, "update_priorities", "priorities", inner)
+    _timed(model, "train", "train", acc)
+    t0 = time.perf_counter()
+    model.learn(args.steps, reset_num_timesteps=False)
+    total = time.perf_counter() - t0
+    parts = {
+        "acting": acc["acting+masks"] - inner["masks"],
+        "masks": inner["masks"],
+        "env": acc["env"],
+        "add": acc["add"],
+        "sample": inner["sample"],
+        "update": acc["train"] - inner["sample"] - inner["priorities"],
+        "priorities": inner["priorities"],
+    }
+    parts["other"] = total - sum(parts.values())
+    return {"env_steps_per_s": args.steps / total, **{f"ms_per_step/{k}": 1e3 * v / args.steps for k, v in parts.items()}}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=2000, help="timed env steps after the warm-up")
+    p.add_argument("--warmup", type=int, default=1000, help="steps before timing (learning starts there)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default=None)
+    args = p.parse_args()
+    if args.threads:
+        th.set_num_threads(args.threads)
+    runs = [run(args) for _ in range(args.repeats)]
+    res = {k: round(statistics.median(r[k] for r in runs), 3) for k in runs[0]}
+    res.update(threads=th.get_num_threads(), steps=args.steps, repeats=args.repeats)
+    print(json.dumps(res, indent=1))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
