@@ -198,9 +198,17 @@ def layout_from_options(static: StaticScene, cfg: SceneConfig, options: dict, fa
     def cells_of(name: str, default: np.ndarray) -> np.ndarray:
         if name not in options:
             return default
-        arr = np.asarray(options[name], dtype=np.float64).reshape(-1, 2) if len(options[name]) else np.zeros((0, 2))
-        if not np.all(arr == np.round(arr)):
-            raise ValueError(f"options[{name!r}] must be integer cells (x, y), got {options[name]!r}")
+        value = options[name]
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is not None and arr.size == 0:
+            arr = np.zeros((0, 2))
+        if arr is None or arr.ndim != 2 or arr.shape[1] != 2 or isinstance(value, str):
+            raise ValueError(f"options[{name!r}] must be a list of (x, y) cells, got {value!r}")
+        if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
+            raise ValueError(f"options[{name!r}] must be integer cells (x, y), got {value!r}")
         arr = arr.astype(np.int64)
         bad = (arr[:, 0] < 0) | (arr[:, 0] >= nx) | (arr[:, 1] < 0) | (arr[:, 1] >= ny)
         if bad.any() or (len(arr) and static.walls[arr[:, 0], arr[:, 1]].any()):
@@ -209,16 +217,28 @@ def layout_from_options(static: StaticScene, cfg: SceneConfig, options: dict, fa
 
     targets = cells_of("targets", fallback.targets)
     obstacles = cells_of("obstacles", fallback.obstacles)
+    for name, arr, most in (("targets", targets, cfg.n_targets), ("obstacles", obstacles, cfg.n_obstacles)):
+        if len(arr) > most:
+            raise ValueError(f"options[{name!r}] has {len(arr)} cells, more than n_{name}={most}")
     both = np.concatenate([targets, obstacles])
     if len(np.unique(both, axis=0)) != len(both):
         raise ValueError(f"targets and obstacles must be on distinct cells, got {both.tolist()}")
     blocked = occupancy(static, targets, obstacles)
+    if ("targets" in options or "obstacles" in options) and not is_connected(blocked):
+        raise ValueError(f"options: targets {targets.tolist()} and obstacles {obstacles.tolist()} cut the free cells "
+                         "apart; the agent could never reach some of them")
     pose = fallback.pose
     if "pose" in options:
+        value = options["pose"]
         try:
-            x, y, h = (int(v) for v in options["pose"])
-        except (TypeError, ValueError):
-            raise ValueError(f"options['pose'] must be (x, y, heading), got {options['pose']!r}") from None
+            parts = list(value)
+            ok = len(parts) == 3 and not isinstance(value, str) and all(
+                isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in parts)
+        except TypeError:
+            ok = False
+        if not ok:
+            raise ValueError(f"options['pose'] must be three integers (x, y, heading), got {value!r}")
+        x, y, h = (int(v) for v in parts)
         if not (0 <= x < nx and 0 <= y < ny) or blocked[x, y] or h not in range(4):
             raise ValueError(f"options['pose'] must be a free cell and a heading in 0..3, got {options['pose']!r}")
         pose = (x, y, h)

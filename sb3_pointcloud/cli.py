@@ -228,6 +228,7 @@ def run_zoo(command: str, argv: list[str]) -> int:
     from .zoo_patches import ZooPatchError, patched_zoo
 
     argv = list(argv)
+    _check_key_values(argv)
     algo = _option(argv, "--algo", default="rainbow")
     if "--algo" not in argv:
         argv = ["--algo", algo, *argv]
@@ -254,6 +255,35 @@ def run_zoo(command: str, argv: list[str]) -> int:
             return 0
     except ZooPatchError as err:
         raise SystemExit(str(err)) from None
+
+
+KEY_VALUE_FLAGS = ("-params", "--hyperparams", "--env-kwargs", "--eval-env-kwargs")
+
+
+def _check_key_values(argv: list[str]) -> None:
+    """The zoo evals ``key:value`` items; check their syntax first, for an error that names them."""
+    flag = None
+    for item in argv:
+        if item.startswith("-") and not _is_number(item):
+            flag = item if item in KEY_VALUE_FLAGS else None
+            continue
+        if flag is None:
+            continue
+        if ":" not in item:
+            raise SystemExit(f"{flag} expects key:value items, got {item!r}")
+        key, value = item.split(":", 1)
+        try:
+            compile(value, f"<{flag} {key}>", "eval")
+        except SyntaxError as err:
+            raise SystemExit(f"{flag} {key}: {value!r} is not a Python expression ({err.msg})") from None
+
+
+def _is_number(item: str) -> bool:
+    try:
+        float(item)
+        return True
+    except ValueError:
+        return False
 
 
 def _check_resume(path: str) -> None:

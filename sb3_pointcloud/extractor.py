@@ -214,6 +214,14 @@ class PointCloudExtractor(BaseFeaturesExtractor):
             raise ValueError(f"observation_space must be a Box (N, C), got {observation_space}")
         spec = ArchSpec.parse(arch)
         n_rows, c_in = observation_space.shape
+        if str(observation_space.dtype) != "float32":
+            raise ValueError(f"observation_space must be float32 point rows, got dtype {observation_space.dtype}")
+        if c_in < 4:
+            raise ValueError(f"observations need at least 4 channels (x, y, z, ..., valid), got {c_in}")
+        for name, value in (("embed_dim", embed_dim), ("attn_dim", attn_dim), ("n_attn_layers", n_attn_layers),
+                            *((f"block_dims[{i}]", d) for i, d in enumerate(block_dims))):
+            if not isinstance(value, int) or isinstance(value, bool) or value < (0 if name == "n_attn_layers" else 1):
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if k < 1:
             raise ValueError(f"k must be >= 1, got {k}")
         if spec.blocks and len(block_dims) < len(spec.blocks):

@@ -8,6 +8,8 @@ runs x layouts with a stratified-bootstrap CI (rliable), and the probability of 
 over the reference (rliable: P(X_m > Y_m) averaged over layouts m).
 
     python scripts/main_report.py results/main_seeds --reference greedy --models 'seed*'
+
+Several evaluation folders (run with the same ``--seed``, so the same layouts) are merged.
 """
 
 from __future__ import annotations
@@ -74,19 +76,21 @@ def aggregate(models: dict[str, dict[str, np.ndarray]], ref: dict[str, np.ndarra
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("evaluation", help="an evaluate --out folder")
+    p.add_argument("evaluation", nargs="+", help="evaluate --out folders (the same layouts)")
     p.add_argument("--reference", default="greedy")
     p.add_argument("--models", nargs="+", default=["*seed*"], help="agent-label patterns of the seeds' models")
     p.add_argument("--out", default=None, help="report.json / report.md folder (default: the evaluation's)")
     a = p.parse_args()
-    runs = load(a.evaluation)
+    runs = {}
+    for folder in a.evaluation:
+        runs.update(load(folder))
     if a.reference not in runs:
         raise SystemExit(f"--reference {a.reference!r} is not in {sorted(runs)}")
     models = {k: v for k, v in runs.items() if k != a.reference and any(fnmatch.fnmatch(k, pat) for pat in a.models)}
     if not models:
         raise SystemExit(f"--models {a.models} match no agent of {sorted(runs)}")
     agg = aggregate(models, runs[a.reference])
-    out = a.out or a.evaluation
+    out = a.out or a.evaluation[0]
     lines = ["| model | points at the last step | area under the curve |", "|---|---|---|"]
     for name, m in models.items():
         lines.append(f"| {name} | {m['final'].mean():.1f} | {m['auc'].mean():.1f} |")

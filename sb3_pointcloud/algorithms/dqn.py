@@ -23,6 +23,15 @@ class MaskedDQN(MaskedAlgorithm, DQN):
 
     policy_aliases: ClassVar[dict[str, Any]] = {**DQN.policy_aliases, "PointCloudPolicy": DuelingDQNPolicy}
     default_double_q = True
+    _policy_family = "it needs a DQNPolicy with one Q-value per action, not C51's or QR-DQN's"
+
+    @classmethod
+    def _accepts_policy(cls, policy_class: type) -> bool:
+        from stable_baselines3.dqn.policies import DQNPolicy
+
+        from ..policies import C51Policy
+
+        return issubclass(policy_class, DQNPolicy) and not issubclass(policy_class, C51Policy)
 
     def _q_values(self, obs: th.Tensor) -> th.Tensor:
         return self.policy.q_net(obs)

@@ -184,6 +184,11 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
 
     default_double_q = True
     default_side_fraction: float | None = None
+    _policy_family = "a Q-value policy"
+
+    @classmethod
+    def _accepts_policy(cls, policy_class: type) -> bool:
+        return True
 
     def __init__(self, policy, env, *args, n_steps: int = 3, prioritized: bool = False, double_q: bool | None = None,
                  masked_targets: bool = True, replay_buffer_kwargs: dict | None = None, gamma: float = 0.99,
@@ -206,6 +211,12 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
         if n > 1:
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "n_steps": n}
         self.n_steps = 1
+        policy = self.policy_class
+        if isinstance(policy, type) and not self._accepts_policy(policy):
+            raise ValueError(
+                f"{type(self).__name__} cannot train a {policy.__name__} ({self._policy_family}); a model saved by another "
+                "algorithm must be loaded with that algorithm's class (or --algo)"
+            )
         super()._setup_model()
         self.n_steps = int(self.replay_buffer_kwargs.get("n_steps", 1))
 

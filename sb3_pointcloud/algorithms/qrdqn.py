@@ -43,6 +43,13 @@ class MaskedQRDQN(MaskedAlgorithm, QRDQN):
 
     policy_aliases: ClassVar[dict[str, Any]] = {**QRDQN.policy_aliases, "PointCloudPolicy": DuelingQRDQNPolicy}
     default_double_q = False
+    _policy_family = "it needs a QRDQNPolicy (quantiles)"
+
+    @classmethod
+    def _accepts_policy(cls, policy_class: type) -> bool:
+        from sb3_contrib.qrdqn.policies import QRDQNPolicy
+
+        return issubclass(policy_class, QRDQNPolicy)
 
     def _q_values(self, obs: th.Tensor) -> th.Tensor:
         return self.policy.quantile_net(obs).mean(dim=1)  # (B, A)

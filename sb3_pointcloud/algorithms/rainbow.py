@@ -57,6 +57,11 @@ class Rainbow(MaskedAlgorithm, DQN):
 
     policy_aliases: ClassVar[dict[str, Any]] = {**DQN.policy_aliases, "PointCloudPolicy": C51Policy}
     default_side_fraction = 0.0
+    _policy_family = "it needs a categorical policy such as C51Policy"
+
+    @classmethod
+    def _accepts_policy(cls, policy_class: type) -> bool:
+        return issubclass(policy_class, C51Policy)
 
     def __init__(self, policy, env, learning_rate=6.25e-5, buffer_size: int = 1_000_000,
                  learning_starts: int = 15_000, batch_size: int = 32, gamma: float = 0.99, train_freq=1,

@@ -137,3 +137,108 @@ def test_observations_stay_inside_their_box_for_random_valid_configurations():
             obs, _, term, trunc, _ = env.step(int(rng.choice(np.flatnonzero(env.action_masks()))))
             if term or trunc:
                 obs, _ = env.reset()
+
+
+RESET_CASES = [
+    ({"targets": 5}, "options['targets'] must be a list of (x, y) cells"),
+    ({"targets": [5, 5, 6]}, "options['targets'] must be a list of (x, y) cells"),
+    ({"targets": "ab"}, "options['targets'] must be a list of (x, y) cells"),
+    ({"targets": [(3.5, 3)]}, "options['targets'] must be integer cells"),
+    ({"targets": [(0, 0)]}, "options['targets'] must be free cells"),
+    ({"targets": [(3, 3), (4, 4), (5, 5)]}, "more than n_targets=2"),
+    ({"targets": [(1, 2), (2, 1)], "pose": (1, 1, 0)}, "cut the free cells apart"),
+    ({"targets": [(3, 3), (3, 3)]}, "distinct cells"),
+    ({"pose": (5.9, 5.9, 1.7)}, "options['pose'] must be three integers"),
+    ({"pose": "abc"}, "options['pose'] must be three integers"),
+    ({"pose": (1, 1)}, "options['pose'] must be three integers"),
+    ({"pose": (True, 1, 0)}, "options['pose'] must be three integers"),
+    ({"pose": (1, 1, 7)}, "a heading in 0..3"),
+    ({"pose": (0, 0, 0)}, "a free cell"),
+    ({"target": [(3, 3)]}, "reset options must be among"),
+]
+
+
+@pytest.mark.parametrize("options, message", RESET_CASES, ids=[str(o) for o, _ in RESET_CASES])
+def test_bad_reset_options_name_the_option(options, message):
+    from envs.search_coverage import SearchCoverageEnv
+
+    env = SearchCoverageEnv(sensor_resolution=(8, 6))
+    with pytest.raises(ValueError, match=re.escape(message)):
+        env.reset(seed=0, options=options)
+
+
+EXTRACTOR_CASES = [
+    ({"arch": "Cs32h3", "attn_dim": 64}, "divisible by the heads"),
+    ({"attn_dim": 0}, "attn_dim must be a positive integer"),
+    ({"embed_dim": -1}, "embed_dim must be a positive integer"),
+    ({"block_dims": (0,)}, "block_dims[0] must be a positive integer"),
+    ({"k": 0}, "k must be >= 1"),
+    ({"arch": "Xs32h4"}, "the first letter must be C or S"),
+    ({"block_dims": ()}, "needs one width per block"),
+    ({"space": "float64"}, "must be float32"),
+    ({"space": "2 channels"}, "at least 4 channels"),
+    ({"space": "dict"}, "observation_space must be a Box"),
+]
+
+
+@pytest.mark.parametrize("kwargs, message", EXTRACTOR_CASES, ids=[str(k) for k, _ in EXTRACTOR_CASES])
+def test_bad_extractor_settings_are_refused_at_construction(kwargs, message):
+    from gymnasium import spaces
+
+    from sb3_pointcloud import PointCloudExtractor
+
+    space = {"float64": spaces.Box(-1, 1, (513, 11), np.float64), "2 channels": spaces.Box(-1, 1, (513, 2), np.float32),
+             "dict": spaces.Dict({"a": spaces.Box(-1, 1, (513, 11), np.float32)})}.get(
+        kwargs.pop("space", None), spaces.Box(-1, 1, (513, 11), np.float32))
+    settings = {"arch": "Cs32h4", "k": 20, "embed_dim": 32, "block_dims": (64,), "attn_dim": 64, **kwargs}
+    with pytest.raises(ValueError, match=re.escape(message)):
+        PointCloudExtractor(space, **settings)
+
+
+@pytest.mark.parametrize("loader", ["MaskedDQN", "Rainbow"])
+def test_a_model_loaded_with_another_algorithms_class_is_refused(loader, tmp_path):
+    import sb3_pointcloud
+    from envs.search_coverage import SearchCoverageEnv
+
+    env = SearchCoverageEnv(sensor_resolution=(8, 6), max_points=192)
+    ex = {"arch": "Cs16h2", "k": 8, "embed_dim": 8, "block_dims": (8,), "attn_dim": 8}
+    sb3_pointcloud.MaskedQRDQN("PointCloudPolicy", env, buffer_size=10, policy_kwargs={
+        "n_quantiles": 5, "net_arch": [8], "features_extractor_kwargs": ex}).save(tmp_path / "qr.zip")
+    sb3_pointcloud.Rainbow("PointCloudPolicy", env, buffer_size=10, policy_kwargs={
+        "n_atoms": 5, "net_arch": [8], "features_extractor_kwargs": ex}).save(tmp_path / "c51.zip")
+    with pytest.raises(ValueError, match=f"{loader} cannot train a DuelingQRDQNPolicy"):
+        getattr(sb3_pointcloud, loader).load(tmp_path / "qr.zip", buffer_size=1)
+    if loader == "MaskedDQN":  # a C51 zip would otherwise train under the DQN loss without a word
+        with pytest.raises(ValueError, match="MaskedDQN cannot train a C51Policy"):
+            sb3_pointcloud.MaskedDQN.load(tmp_path / "c51.zip", buffer_size=1)
+
+
+def test_a_masked_algorithm_on_an_env_without_masks_says_so():
+    import gymnasium as gym
+
+    from envs.search_coverage import SearchCoverageEnv
+    from sb3_pointcloud import MaskedDQN
+
+    class NoMasks(gym.Wrapper):  # hides the env's action_masks() from SB3's env_method
+        def get_wrapper_attr(self, name):
+            if name == "action_masks":
+                raise AttributeError(name)
+            return super().get_wrapper_attr(name)
+
+    env = SearchCoverageEnv(sensor_resolution=(8, 6), max_points=192)
+    model = MaskedDQN("PointCloudPolicy", NoMasks(env), buffer_size=50, learning_starts=10, policy_kwargs={
+        "net_arch": [8], "features_extractor_kwargs": {"arch": "Cs16h2", "k": 8, "embed_dim": 8, "block_dims": (8,),
+                                                       "attn_dim": 8}})
+    with pytest.raises(TypeError, match="needs an env with action_masks"):
+        model.learn(5)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train", "--algo", "rainbow", "--env", "SearchCoverage-v0", "-params", "gamma:0.9)"], "-params gamma"),
+    (["train", "--algo", "rainbow", "--env", "SearchCoverage-v0", "-params", "gamma"], "expects key:value"),
+    (["train", "--algo", "rainbow", "--env", "SearchCoverage-v0", "--env-kwargs", "trail:(("], "--env-kwargs trail"),
+    (["train", "--algo", "rainbow", "--env", "SearchCoverage-v0", "-i", "missing.zip"], "no such model file"),
+])
+def test_bad_zoo_arguments_fail_with_their_name(args, message, tmp_path):
+    out = _cli(*args, cwd=tmp_path)
+    assert out.returncode != 0 and message in out.stderr, out.stderr[-2000:]
