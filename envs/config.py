@@ -46,6 +46,8 @@ def _pair(name: str, value: Any, kind: type) -> tuple:
         a, b = value
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a pair, got {value!r}") from None
+    if isinstance(value, str) or any(isinstance(v, (bool, str)) or not isinstance(v, (int, float)) for v in (a, b)):
+        raise ValueError(f"{name} must be a pair of numbers, got {value!r}")
     return kind(a), kind(b)
 
 
@@ -101,7 +103,7 @@ class SensorConfig:
     def __post_init__(self) -> None:
         fov = _pair("sensor_fov", self.fov, float)
         for axis, v in zip(("horizontal", "vertical"), fov):
-            if not math.isfinite(v) or not 0.0 < v < 180.0:
+            if isinstance(v, bool) or not math.isfinite(v) or not 0.0 < v < 180.0:
                 raise ValueError(f"sensor_fov ({axis}) must lie in (0, 180) degrees, got {self.fov!r}")
         res = self.resolution
         try:

@@ -206,6 +206,7 @@ class SearchCoverageEnv(gym.Env):
             if value > half:
                 raise ValueError(f"{name}={value!r} is above {half} cells, half the longer side of scene {scene!r}: "
                                  "its points would fall outside the observation's [-1, 1] box")
+        self._check_sensor_can_see(nx, ny)
         n_keys = VoxelMap.key_count((nx, ny, z_top), cfg.map)
         if n_keys > MAX_VOXEL_KEYS:
             raise ValueError(f"background_voxel={background_voxel!r} / target_voxel={target_voxel!r} make {n_keys:,} "
@@ -237,6 +238,18 @@ class SearchCoverageEnv(gym.Env):
         self._peek_memo: dict[tuple[int, int, int], np.ndarray] = {}
         self._visits: dict[tuple[int, int], int] = {}  # cell -> step of its last visit (trail)
         self.trajectory: list[tuple[int, int, int]] = []
+
+    def _check_sensor_can_see(self, nx: int, ny: int) -> None:
+        """Refuse sensors that can never return a point in this scene."""
+        s, sc = self.config.sensor, self.config.scene
+        diagonal = float(np.hypot(nx, ny))
+        if s.min_range >= diagonal:
+            raise ValueError(f"sensor_min_range={s.min_range!r} is beyond the scene's diagonal ({diagonal:.1f} cells): "
+                             "the sensor could never see a point")
+        lowest = s.pitch + s.fov[1] / 2  # [deg] below the horizon, of the lowest ray
+        if lowest <= 0 and s.height >= max(sc.wall_height, sc.target_height, sc.obstacle_height):
+            raise ValueError(f"sensor_pitch={s.pitch!r} with sensor_fov={s.fov!r} points every ray level or up, from "
+                             f"sensor_height={s.height!r}, above every wall and object: the sensor could never see a point")
 
     # ----------------------------------------------------------------------------- API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

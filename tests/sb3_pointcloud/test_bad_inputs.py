@@ -126,7 +126,7 @@ def test_observations_stay_inside_their_box_for_random_valid_configurations():
     rng = np.random.default_rng(0)
     for _ in range(12):
         kw = {"sensor_resolution": (24, 16), "sensor_height": float(rng.uniform(0.3, 6.5)),
-              "sensor_pitch": float(rng.uniform(-60, 60)), "target_height": float(rng.uniform(0.5, 6.5)),
+              "sensor_pitch": float(rng.uniform(-20, 60)), "target_height": float(rng.uniform(0.5, 6.5)),
               "wall_height": float(rng.uniform(0.3, 6.5)), "trail": bool(rng.random() < 0.5),
               "time_feature": bool(rng.random() < 0.5), "time_horizon": 20, "max_points": 512,
               "scene": str(rng.choice(["one_room", "clutter"]))}
@@ -242,3 +242,15 @@ def test_a_masked_algorithm_on_an_env_without_masks_says_so():
 def test_bad_zoo_arguments_fail_with_their_name(args, message, tmp_path):
     out = _cli(*args, cwd=tmp_path)
     assert out.returncode != 0 and message in out.stderr, out.stderr[-2000:]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"sensor_min_range": 30.0, "sensor_max_range": 40.0}, "beyond the scene's diagonal"),
+    ({"sensor_pitch": -30.0, "sensor_height": 4.0}, "every ray level or up"),
+    ({"sensor_fov": (True, 43.0)}, "sensor_fov"),
+])
+def test_sensors_that_can_never_see_a_point_are_refused(kwargs, message):
+    from envs.search_coverage import SearchCoverageEnv
+
+    with pytest.raises(ValueError, match=message):
+        SearchCoverageEnv(**{"sensor_resolution": (8, 6), **kwargs})
