@@ -125,6 +125,18 @@ def _quantise(x: np.ndarray) -> np.ndarray:
     return np.round(np.clip(x, -1, 1) * _Q).astype(np.int16)
 
 
+def is_point_cloud_space(space: spaces.Space) -> bool:
+    """Whether ``space`` is one of the contract's point-cloud observations (float32 Box in
+    [-1, 1] of shape (N, C) with a layout's channel count): what the codec packs."""
+    if not isinstance(space, spaces.Box) or space.dtype != np.float32 or len(space.shape) != 2:
+        return False
+    try:
+        ObsLayout.from_shape(space.shape)
+    except ValueError:
+        return False
+    return bool(np.all(space.low == -1.0) and np.all(space.high == 1.0))
+
+
 class ObsStore:
     """Observations at slots of a ring with leading shape ``lead``, plain or packed."""
 
@@ -286,7 +298,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
     :param prioritized: use prioritized replay
     :param alpha: priority exponent; ``beta``, ``beta_final``: importance-weight exponent,
         annealed linearly with training progress
-    :param compress: pack observations (needs the SearchCoverage layout of envs.contract)
+    :param compress: pack observations (needs the SearchCoverage layout of envs.contract);
+        ``"auto"`` (default): pack exactly the contract's point-cloud layouts, store others plain
     :param side_store_size: capacity of the illegal-transition store (default: buffer_size // 4)
     :param side_fraction: expected share of side-store samples per batch; None (default):
         proportional to the counts, Binomial(B, n_side / (n_side + n_main)). Rainbow sets 0
@@ -309,7 +322,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
         beta: float = 0.4,
         beta_final: float = 1.0,
         priority_eps: float = 1e-6,
-        compress: bool = True,
+        compress: bool | str = "auto",
         side_store_size: int | None = None,
         side_fraction: float | None = None,
     ) -> None:
@@ -328,6 +341,11 @@ class PointCloudReplayBuffer(ReplayBuffer):
         self.handle_timeout_termination = handle_timeout_termination
         self.n_steps, self.gamma = int(n_steps), float(gamma)
         self.n_actions = int(action_space.n)
+        if compress == "auto":
+            compress = is_point_cloud_space(observation_space)
+        elif not isinstance(compress, bool):
+            raise ValueError(f"compress must be True, False or 'auto', got {compress!r}")
+        self.compress = compress
         lead = (self.buffer_size, n_envs)
         self.observations = ObsStore(observation_space, lead, compress)
         self.next_observations = ObsStore(observation_space, lead, compress)

@@ -14,6 +14,7 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.qrdqn.policies import QRDQNPolicy, QuantileNetwork
+from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor, NatureCNN
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
@@ -226,3 +227,34 @@ class C51Policy(NeighbourPolicyMixin, DQNPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
                 "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling}
+
+
+class _GenericC51(C51Policy):
+    """C51Policy with one of SB3's own extractors: Rainbow on any observation."""
+
+    extractor: type = FlattenExtractor
+    normalize: bool = False
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("features_extractor_class", self.extractor)
+        kwargs.setdefault("net_arch", [64, 64])
+        kwargs.setdefault("normalize_images", self.normalize)
+        super().__init__(*args, **kwargs)
+
+
+class C51MlpPolicy(_GenericC51):
+    """Rainbow's ``"MlpPolicy"``: C51 dueling head over SB3's FlattenExtractor."""
+
+
+class C51CnnPolicy(_GenericC51):
+    """Rainbow's ``"CnnPolicy"``: C51 dueling head over SB3's NatureCNN (images scaled to [0, 1])."""
+
+    extractor = NatureCNN
+    normalize = True
+
+
+class C51MultiInputPolicy(_GenericC51):
+    """Rainbow's ``"MultiInputPolicy"``: C51 dueling head over SB3's CombinedExtractor (Dict spaces)."""
+
+    extractor = CombinedExtractor
+    normalize = True

@@ -37,7 +37,7 @@ class MaskedDQN(MaskedAlgorithm, DQN):
         return self.policy.q_net(obs)
 
     def _per_sample_loss(self, data) -> th.Tensor:
-        with th.no_grad(), self.policy.shared_neighbours():
+        with th.no_grad(), self._shared_neighbours():
             next_q = self.q_net_target(data.next_observations)  # (B, A)
             chooser = self.q_net(data.next_observations) if self.double_q else next_q
             next_a = self._legal_next(chooser, data).argmax(dim=1, keepdim=True)  # (B, 1)

@@ -10,13 +10,15 @@ never executed.
 from __future__ import annotations
 
 from collections import deque
+from contextlib import nullcontext
 
 import numpy as np
 import torch as th
 
 from ..buffers import PointCloudReplayBuffer
 
-_EPISODE_KEYS = ("targets_found", "floor_found", "n_points")
+# The episode statistics logged by default (SearchCoverageEnv's info keys; absent keys are skipped).
+EPISODE_INFO_KEYS = ("targets_found", "floor_found", "n_points")
 
 
 def validate_masks(action_masks, n_actions: int, n_rows: int | None = None) -> np.ndarray:
@@ -48,10 +50,30 @@ def validate_masks(action_masks, n_actions: int, n_rows: int | None = None) -> n
 class MaskedMixin:
     """Needs ``self._q_values(obs_tensor) -> (B, A)``; used with DQN-like algorithms."""
 
-    def _init_masked(self) -> None:
+    def _init_masked(self, collision_reward=None, episode_info_keys=EPISODE_INFO_KEYS) -> None:
+        if collision_reward is not None and not callable(collision_reward):
+            if not isinstance(collision_reward, (int, float)) or isinstance(collision_reward, bool) \
+                    or not np.isfinite(collision_reward):
+                raise ValueError(f"collision_reward must be None, a finite number or a callable, got {collision_reward!r}")
+        self.collision_reward = collision_reward
+        self.episode_info_keys = tuple(episode_info_keys or ())
         self._n_proposals = 0
         self._n_illegal = 0
-        self._episode_stats = {k: deque(maxlen=100) for k in _EPISODE_KEYS}
+        self._episode_stats = {k: deque(maxlen=100) for k in self.episode_info_keys}
+
+    def _collision_reward(self, env_index: int, action: int) -> float:
+        """What an illegal proposal is worth: the constructor's number or callable(env, action), else
+        the env's own ``peek(action)`` where it has one (SearchCoverageEnv), else 0."""
+        if callable(self.collision_reward):
+            return float(self.collision_reward(self.env.envs[env_index] if hasattr(self.env, "envs") else self.env,
+                                               action))
+        if self.collision_reward is not None:
+            return float(self.collision_reward)
+        if getattr(self, "_env_has_peek", None) is None:
+            self._env_has_peek = bool(self.env.has_attr("peek"))
+        if not self._env_has_peek:
+            return 0.0
+        return float(self.env.env_method("peek", action, indices=[env_index])[0])
 
     # ------------------------------------------------------------------------- masks
     def _env_masks(self) -> np.ndarray:
@@ -114,8 +136,7 @@ class MaskedMixin:
             # step behind, and _last_obs is the unnormalised observation.
             original = self._last_original_obs if self._vec_normalize_env is not None else self._last_obs
             for i in bad:
-                # The env's own word on what this collision would pay.
-                reward = float(self.env.env_method("peek", int(proposal[i]), indices=[int(i)])[0])
+                reward = self._collision_reward(int(i), int(proposal[i]))
                 self.replay_buffer.add_illegal(original[i], int(proposal[i]), reward)
             sub = self.masked_argmax(self._last_obs[bad], masks[bad])
             rand = np.random.random(len(bad)) < eps
@@ -125,7 +146,7 @@ class MaskedMixin:
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
         for done, info in zip(dones, infos):
             if done:
-                for k in _EPISODE_KEYS:
+                for k in self.episode_info_keys:
                     if k in info:
                         self._episode_stats[k].append(info[k])
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
@@ -178,6 +199,10 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
     :param double_q: choose the next action with the online net (None: the class default)
     :param masked_targets: the TD target chooses its next action among the legal ones only
         (the mask stored with each transition); False: over all actions, for ablations
+    :param collision_reward: the reward stored for an illegal proposal: a number, a callable
+        ``f(env, action) -> float``, or None (default): the env's ``peek(action)`` where it has
+        one, else 0
+    :param episode_info_keys: info keys logged as ``rollout/ep_<key>_mean`` at episode ends
     The rest goes to the SB3 algorithm. ``replay_buffer_kwargs`` may set ``side_fraction``;
     without it, the class default ``default_side_fraction`` applies (None: proportional).
     """
@@ -192,7 +217,7 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
 
     def __init__(self, policy, env, *args, n_steps: int = 3, prioritized: bool = False, double_q: bool | None = None,
                  masked_targets: bool = True, replay_buffer_kwargs: dict | None = None, gamma: float = 0.99,
-                 **kwargs) -> None:
+                 collision_reward=None, episode_info_keys=EPISODE_INFO_KEYS, **kwargs) -> None:
         self.double_q = self.default_double_q if double_q is None else bool(double_q)
         self.masked_targets = bool(masked_targets)
         if kwargs.pop("replay_buffer_class", None) not in (None, PointCloudReplayBuffer):
@@ -201,7 +226,7 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
                      "side_fraction": self.default_side_fraction, **(replay_buffer_kwargs or {})}
         super().__init__(policy, env, *args, gamma=gamma, replay_buffer_class=PointCloudReplayBuffer,
                          replay_buffer_kwargs=rb_kwargs, **kwargs)
-        self._init_masked()
+        self._init_masked(collision_reward, episode_info_keys)
 
     def _setup_model(self) -> None:
         # Our buffer does the n-step returns; SB3's own n-step path stays off (it would warn
@@ -220,6 +245,11 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
         super()._setup_model()
         self.n_steps = int(self.replay_buffer_kwargs.get("n_steps", 1))
 
+    def _shared_neighbours(self):
+        """The policy's neighbour cache for the target computation (a no-op for SB3's own policies)."""
+        share = getattr(self.policy, "shared_neighbours", None)
+        return share() if share is not None else nullcontext()
+
     def _legal_next(self, next_q: th.Tensor, data) -> th.Tensor:
         """``next_q`` (B, A) with the illegal next actions at the lowest value, so an argmax
         picks a legal one (unless ``masked_targets`` is off). Mask expected Q, never logits."""
@@ -230,4 +260,6 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
         return next_q.masked_fill(~masks, th.finfo(next_q.dtype).min)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_episode_stats"]
+        # A callable collision reward may close over an env (and its open files): not saved.
+        callable_reward = ["collision_reward"] if callable(getattr(self, "collision_reward", None)) else []
+        return [*super()._excluded_save_params(), "_episode_stats", "_env_has_peek", *callable_reward]

@@ -56,7 +56,7 @@ class MaskedQRDQN(MaskedAlgorithm, QRDQN):
 
     def _per_sample_loss(self, data) -> th.Tensor:
         b = data.observations.shape[0]
-        with th.no_grad(), self.policy.shared_neighbours():
+        with th.no_grad(), self._shared_neighbours():
             next_quant = self.quantile_net_target(data.next_observations)  # (B, N, A)
             chooser = self.quantile_net(data.next_observations) if self.double_q else next_quant
             next_a = self._legal_next(chooser.mean(dim=1), data).argmax(dim=1)  # (B,)

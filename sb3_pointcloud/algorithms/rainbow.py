@@ -22,7 +22,7 @@ from typing import Any, ClassVar
 import torch as th
 from stable_baselines3 import DQN
 
-from ..policies import C51Policy
+from ..policies import C51CnnPolicy, C51MlpPolicy, C51MultiInputPolicy, C51Policy
 from .masked import MaskedAlgorithm
 
 
@@ -55,7 +55,10 @@ def categorical_projection(next_probs: th.Tensor, rewards: th.Tensor, dones: th.
 class Rainbow(MaskedAlgorithm, DQN):
     """The paper's agent, with collision-free exploration (see :mod:`.masked`)."""
 
-    policy_aliases: ClassVar[dict[str, Any]] = {**DQN.policy_aliases, "PointCloudPolicy": C51Policy}
+    policy_aliases: ClassVar[dict[str, Any]] = {
+        "PointCloudPolicy": C51Policy, "MlpPolicy": C51MlpPolicy, "CnnPolicy": C51CnnPolicy,
+        "MultiInputPolicy": C51MultiInputPolicy,
+    }
     default_side_fraction = 0.0
     _policy_family = "it needs a categorical policy such as C51Policy"
 
@@ -89,7 +92,7 @@ class Rainbow(MaskedAlgorithm, DQN):
     def _per_sample_loss(self, data) -> th.Tensor:
         b = data.observations.shape[0]
         support = self.q_net.support
-        with th.no_grad(), self.policy.shared_neighbours():
+        with th.no_grad(), self._shared_neighbours():
             next_probs = self.q_net_target.logits(data.next_observations).float().softmax(-1)  # (B, A, Z)
             if self.double_q:
                 next_q = self.q_net(data.next_observations)  # (B, A)
