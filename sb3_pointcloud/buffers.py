@@ -138,30 +138,52 @@ def is_point_cloud_space(space: spaces.Space) -> bool:
 
 
 class ObsStore:
-    """Observations at slots of a ring with leading shape ``lead``, plain or packed."""
+    """Observations at slots of a ring with leading shape ``lead``: packed, plain, or (for a
+    ``Dict`` space) one plain array per key."""
 
     def __init__(self, observation_space: spaces.Space, lead: tuple[int, ...], compress: bool) -> None:
+        self.space = observation_space
         self.codec = ObsCodec(observation_space) if compress else None
         if self.codec is not None:
             self.data: Any = self.codec.empty(lead)
+        elif isinstance(observation_space, spaces.Dict):
+            self.data = {k: np.zeros((*lead, *sub.shape), dtype=sub.dtype) for k, sub in observation_space.spaces.items()}
         else:
             self.data = np.zeros((*lead, *observation_space.shape), dtype=observation_space.dtype)
 
-    def put(self, idx, obs: np.ndarray) -> None:
-        if self.codec is None:
-            self.data[idx] = obs
-        else:
+    def reshape(self, obs, lead: tuple[int, ...]):
+        """``obs`` with the leading shape ``lead`` (per key for a Dict space)."""
+        if isinstance(self.space, spaces.Dict):
+            return {k: np.asarray(obs[k]).reshape((*lead, *sub.shape)) for k, sub in self.space.spaces.items()}
+        return np.asarray(obs).reshape((*lead, *self.space.shape))
+
+    def put(self, idx, obs) -> None:
+        if self.codec is not None:
             for k, v in self.codec.encode(obs).items():
                 self.data[k][idx] = v
+        elif isinstance(self.data, dict):
+            for k, v in self.data.items():
+                v[idx] = obs[k]
+        else:
+            self.data[idx] = obs
 
-    def take(self, idx) -> np.ndarray:
-        if self.codec is None:
-            return self.data[idx]
-        return self.codec.decode({k: v[idx] for k, v in self.data.items()})
+    def take(self, idx):
+        if self.codec is not None:
+            return self.codec.decode({k: v[idx] for k, v in self.data.items()})
+        if isinstance(self.data, dict):
+            return {k: v[idx] for k, v in self.data.items()}
+        return self.data[idx]
 
     @property
     def nbytes(self) -> int:
-        return sum(a.nbytes for a in self.data.values()) if self.codec is not None else self.data.nbytes
+        return sum(a.nbytes for a in self.data.values()) if isinstance(self.data, dict) else self.data.nbytes
+
+
+def _cat(parts: list):
+    """Concatenate arrays, or dicts of arrays key by key."""
+    if isinstance(parts[0], dict):
+        return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    return np.concatenate(parts)
 
 
 # ----------------------------------------------------------------------------- n-step
@@ -372,8 +394,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
 
     # ------------------------------------------------------------------------- adding
     def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
-        self.observations.put(self.pos, np.asarray(obs).reshape((self.n_envs, *self.obs_shape)))
-        self.next_observations.put(self.pos, np.asarray(next_obs).reshape((self.n_envs, *self.obs_shape)))
+        self.observations.put(self.pos, self.observations.reshape(obs, (self.n_envs,)))
+        self.next_observations.put(self.pos, self.next_observations.reshape(next_obs, (self.n_envs,)))
         self.actions[self.pos] = np.asarray(action).reshape(self.n_envs)
         self.rewards[self.pos] = np.asarray(reward).reshape(self.n_envs)
         self.dones[self.pos] = np.asarray(done).reshape(self.n_envs)
@@ -395,7 +417,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
 
     def add_illegal(self, obs: np.ndarray, action: int, reward: float) -> None:
         """Store (obs, illegal action, reward, next_obs = obs, done = 1) in the side store."""
-        self.side.add(np.asarray(obs).reshape(self.obs_shape), action, reward)
+        self.side.add(self.side.obs.reshape(obs, ()), action, reward)
 
     def side_count(self) -> int:
         return self.side.count()
@@ -428,8 +450,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
         parts = [self._main_samples(slots // self.n_envs, slots % self.n_envs, env, weights)]
         if k_side:
             parts.append(self._side_samples(np.random.randint(0, n_side, size=k_side), env))
-        cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-        t = self.to_torch
+        cat = {k: _cat([p[k] for p in parts]) for k in parts[0]}
+        t = self._torch
         column = ("actions", "dones", "rewards", "discounts", "weights")
         return Samples(
             observations=t(cat["observations"]),
@@ -448,11 +470,14 @@ class PointCloudReplayBuffer(ReplayBuffer):
             return rows * self.n_envs + np.random.randint(0, self.n_envs, size=k), np.ones(k, dtype=np.float32)
         return self.per.draw(k, self.size() * self.n_envs)
 
+    def _torch(self, x):
+        return {k: self.to_torch(v) for k, v in x.items()} if isinstance(x, dict) else self.to_torch(x)
+
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> Samples:
         # SB3's entry point (uniform rows); ours draws the env index with the row in sample().
         env_inds = np.random.randint(0, self.n_envs, size=len(batch_inds))
         s = self._main_samples(batch_inds, env_inds, env, np.ones(len(batch_inds), np.float32))
-        t = self.to_torch
+        t = self._torch
         return Samples(observations=t(s["observations"]), actions=t(s["actions"][:, None]),
                        next_observations=t(s["next_observations"]), dones=t(s["dones"][:, None]),
                        rewards=t(s["rewards"][:, None]), discounts=t(s["discounts"][:, None]),

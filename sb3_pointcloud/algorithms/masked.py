@@ -47,6 +47,11 @@ def validate_masks(action_masks, n_actions: int, n_rows: int | None = None) -> n
     return arr
 
 
+def _rows(obs, idx):
+    """Rows ``idx`` of a batch of observations (per key for a Dict observation)."""
+    return {k: v[idx] for k, v in obs.items()} if isinstance(obs, dict) else obs[idx]
+
+
 class MaskedMixin:
     """Needs ``self._q_values(obs_tensor) -> (B, A)``; used with DQN-like algorithms."""
 
@@ -137,8 +142,8 @@ class MaskedMixin:
             original = self._last_original_obs if self._vec_normalize_env is not None else self._last_obs
             for i in bad:
                 reward = self._collision_reward(int(i), int(proposal[i]))
-                self.replay_buffer.add_illegal(original[i], int(proposal[i]), reward)
-            sub = self.masked_argmax(self._last_obs[bad], masks[bad])
+                self.replay_buffer.add_illegal(_rows(original, i), int(proposal[i]), reward)
+            sub = self.masked_argmax(_rows(self._last_obs, bad), masks[bad])
             rand = np.random.random(len(bad)) < eps
             actions[bad] = np.where(rand, self._random_legal(masks[bad]), sub)
         return actions, actions

@@ -55,7 +55,7 @@ class MaskedQRDQN(MaskedAlgorithm, QRDQN):
         return self.policy.quantile_net(obs).mean(dim=1)  # (B, A)
 
     def _per_sample_loss(self, data) -> th.Tensor:
-        b = data.observations.shape[0]
+        b = data.actions.shape[0]
         with th.no_grad(), self._shared_neighbours():
             next_quant = self.quantile_net_target(data.next_observations)  # (B, N, A)
             chooser = self.quantile_net(data.next_observations) if self.double_q else next_quant

@@ -90,7 +90,7 @@ class Rainbow(MaskedAlgorithm, DQN):
         return self.policy.q_net(obs)
 
     def _per_sample_loss(self, data) -> th.Tensor:
-        b = data.observations.shape[0]
+        b = data.actions.shape[0]
         support = self.q_net.support
         with th.no_grad(), self._shared_neighbours():
             next_probs = self.q_net_target.logits(data.next_observations).float().softmax(-1)  # (B, A, Z)

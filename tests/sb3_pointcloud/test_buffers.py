@@ -139,7 +139,7 @@ def test_compact_storage_fits_a_million_transitions_in_8_gb():
 
 def test_bad_arguments():
     with pytest.raises(ValueError, match="compress=True needs"):
-        PointCloudReplayBuffer(10, spaces.Box(-1, 1, (4, 3)), ACT, device="cpu")
+        PointCloudReplayBuffer(10, spaces.Box(-1, 1, (4, 3)), ACT, device="cpu", compress=True)
     with pytest.raises(ValueError, match="n_steps"):
         PointCloudReplayBuffer(10, SPACE, ACT, device="cpu", n_steps=0)
     with pytest.raises(ValueError, match="Discrete"):

@@ -84,3 +84,87 @@ def test_packed_storage_is_chosen_for_the_point_cloud_layout_only():
     assert PointCloudReplayBuffer(10, ours, spaces.Discrete(6), device="cpu").compress
     with pytest.raises(ValueError, match="compress must be"):
         PointCloudReplayBuffer(10, ours, spaces.Discrete(6), device="cpu", compress="yes")
+
+
+ALGOS = [MaskedDQN, MaskedQRDQN, Rainbow]
+
+
+def _small(algo, env, **kw):
+    extra = {"n_atoms": 11, "v_min": -1.0, "v_max": 1.5} if algo is Rainbow else {}
+    return algo("MlpPolicy", env, learning_starts=20, buffer_size=500, policy_kwargs={"net_arch": [16], **extra},
+                seed=0, **kw)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_save_load_round_trip_gives_identical_predictions(algo, tmp_path):
+    model = _small(algo, _masked_env())
+    model.learn(100)
+    obs = np.eye(7, dtype=np.float32)
+    masks = np.ones((7, 3), bool)
+    before = model.predict(obs, deterministic=True, action_masks=masks)[0]
+    model.save(tmp_path / "m.zip")
+    loaded = algo.load(tmp_path / "m.zip", env=_masked_env())
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True, action_masks=masks)[0], before)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_predict_on_single_and_vectorized_observations(algo):
+    model = _small(algo, _masked_env())
+    one = np.eye(7, dtype=np.float32)[3]
+    a, _ = model.predict(one, deterministic=True, action_masks=[True, True, False])
+    assert np.ndim(a) == 0 and int(a) in (0, 1)
+    batch, _ = model.predict(np.stack([one, one]), deterministic=True, action_masks=[[True, False, False]] * 2)
+    assert batch.shape == (2,) and (batch == 0).all()
+    with pytest.raises(ValueError, match="shape"):
+        model.predict(np.stack([one, one]), action_masks=[True, True, True])
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_vec_env_of_several_envs_callbacks_logging_and_learn_continued(algo, tmp_path):
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+
+    class Count(BaseCallback):
+        calls = 0
+
+        def _on_step(self):
+            Count.calls += 1
+            return True
+
+    env = make_vec_env(_masked_env, n_envs=3, seed=0)
+    model = _small(algo, env)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(150, callback=Count())
+    first = model.num_timesteps
+    assert first >= 150 and Count.calls == first // 3  # one call per VecEnv step of 3 envs
+    model.learn(60, reset_num_timesteps=False)
+    assert model.num_timesteps >= first + 60
+    header = (tmp_path / "progress.csv").read_text().splitlines()[0]
+    assert "rollout/illegal_proposal_rate" in header and "train/loss" in header
+
+
+def test_rainbow_takes_images_and_dict_observations():
+    class Pictures(gym.Env):
+        observation_space = spaces.Box(0, 255, (36, 36, 1), np.uint8)
+        action_space = spaces.Discrete(2)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return self.observation_space.sample(), {}
+
+        def step(self, a):
+            return self.observation_space.sample(), 0.0, False, False, {}
+
+        def action_masks(self):
+            return np.array([True, False])
+
+    class Dicts(Pictures):
+        observation_space = spaces.Dict({"x": spaces.Box(-1, 1, (3,), np.float32)})
+
+    for env, policy in ((Pictures(), "CnnPolicy"), (Dicts(), "MultiInputPolicy")):
+        model = Rainbow(policy, env, learning_starts=5, buffer_size=50, batch_size=4, policy_kwargs={"n_atoms": 5})
+        model.learn(12)
+        a, _ = model.predict(env.reset()[0], deterministic=True, action_masks=env.action_masks())
+        assert int(a) == 0
