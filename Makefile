@@ -30,19 +30,22 @@ bench: $(STAMP)
 	$(PY) benchmarks/learner_update.py
 	$(PY) benchmarks/replay_memory.py
 
-# The main job: train the shipped CPU preset (zoo_configs/rainbow.yml) for SEEDS (one thread
-# each, checkpoints, resumable: rerun the same command after a kill), then the paper's protocol
-# (100 layouts x 100 steps) on each seed's final model against greedy, plain play
-# (results/main_seeds) and with the test-time loop breaker (results/main_seeds_break_loops),
-# and the report over seeds (rliable IQM, probability of improvement over greedy).
+# The main job: train the shipped CPU preset (zoo_configs/rainbow.yml) for SEEDS (checkpoints,
+# resumable: rerun the same command after a kill), then the paper's protocol (100 layouts x 100
+# steps) on each seed's final model, plain play (results/main_seeds/seed<S>), the report over
+# seeds against greedy (results/baselines; rliable IQM, probability of improvement), and the
+# test-time loop breaker's rows (results/main_seeds_break_loops).
 SEEDS ?= 0 1 2
-SEED_ZIPS = $(foreach s,$(SEEDS),logs/main_seeds/seed$(s)/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip)
+SEED_ZIPS = $(foreach s,$(SEEDS),logs/main_seeds/seed$(s).zip)
 EVAL      = $(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100
+# The seeds train side by side (one thread each: small tensors gain little from a second one).
 train: $(STAMP)
-	STEPS=$(STEPS) PY=$(PY) bash scripts/main_seeds.sh $(SEEDS)
-	$(EVAL) --out results/main_seeds --agents greedy $(SEED_ZIPS)
-	$(PY) scripts/main_report.py results/main_seeds --reference greedy --models '*seed*'
-	$(EVAL) --out results/main_seeds_break_loops --break-loops --agents greedy $(SEED_ZIPS)
+	mkdir -p logs
+	for s in $(SEEDS); do STEPS=$(STEPS) PY=$(PY) bash scripts/main_seeds.sh $$s > logs/main_seed$$s.log 2>&1 & done; wait
+	PY=$(PY) bash scripts/eval_seeds.sh $(SEEDS)
+	$(PY) scripts/main_report.py results/baselines $(foreach s,$(SEEDS),results/main_seeds/seed$(s)) \
+		--reference greedy --models '*seed*' --out results/main_seeds
+	$(EVAL) --out results/main_seeds_break_loops --break-loops --agents $(SEED_ZIPS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
