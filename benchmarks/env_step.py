@@ -12,10 +12,10 @@ dense occupancy grid. Both follow the same random legal action sequence.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
+from _report import emit
 
 from envs.config import FLOOR, OBSTACLE, TARGET, WALL
 from envs.search_coverage import SearchCoverageEnv
@@ -154,10 +154,7 @@ def main(argv=None) -> None:
         "ours_runs": [round(v, 1) for v in ours],
         "open3d_runs": [round(v, 1) for v in theirs],
     }
-    print(json.dumps(res, indent=1))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(res, f, indent=1)
+    emit(res, args.json)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
-import json
 import os
 import statistics
 import sys
@@ -22,6 +21,7 @@ import warnings
 
 import numpy as np
 import torch as th
+from _report import emit
 
 sys.path.insert(0, os.path.dirname(__file__))
 from naive_pct import NaivePCT  # noqa: E402
@@ -155,10 +155,7 @@ def main(argv=None) -> None:
         for key, v in list(res["updates_per_s"].items()):
             if key.startswith("Cs256s128h8"):
                 res.setdefault("ratio_vs_naive", {})[key] = round(v / rate, 1)
-    print(json.dumps(res, indent=1))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(res, f, indent=1)
+    emit(res, args.json)
 
 
 if __name__ == "__main__":

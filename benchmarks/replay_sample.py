@@ -10,11 +10,11 @@ batches are drawn and priorities updated, as ``train()`` does. Prints samples/s 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 
 import numpy as np
+from _report import emit
 
 from envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud.buffers import PointCloudReplayBuffer
@@ -49,10 +49,7 @@ def main() -> None:
             buf.update_priorities(s.indices, np.random.random(len(s.indices)))
         rates.append(args.batches / (time.perf_counter() - t0))
     res = {"batch": 32, "fill": args.fill, "samples_per_s_median": round(statistics.median(rates), 1)}
-    print(json.dumps(res, indent=1))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(res, f, indent=1)
+    emit(res, args.json)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ CPU preset, C51, PER, 3-step returns, masks, the env options) directly from the 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from collections import defaultdict
@@ -29,6 +28,7 @@ from importlib import resources
 import gymnasium as gym
 import torch as th
 import yaml
+from _report import emit
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import envs  # noqa: F401
@@ -113,10 +113,7 @@ def main() -> None:
     runs = [run(args) for _ in range(args.repeats)]
     res = {k: round(statistics.median(r[k] for r in runs), 3) for k in runs[0]}
     res.update(threads=th.get_num_threads(), steps=args.steps, repeats=args.repeats)
-    print(json.dumps(res, indent=1))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(res, f, indent=1)
+    emit(res, args.json)
 
 
 if __name__ == "__main__":
