@@ -205,8 +205,9 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
     :param masked_targets: the TD target chooses its next action among the legal ones only
         (the mask stored with each transition); False: over all actions, for ablations
     :param collision_reward: the reward stored for an illegal proposal: a number, a callable
-        ``f(env, action) -> float``, or None (default): the env's ``peek(action)`` where it has
-        one, else 0
+        ``f(env, action) -> float`` (``env``: that env of a DummyVecEnv; the VecEnv itself for
+        other VecEnvs, whose envs live in other processes), or None (default): the env's
+        ``peek(action)`` where it has one, else 0
     :param episode_info_keys: info keys logged as ``rollout/ep_<key>_mean`` at episode ends
     The rest goes to the SB3 algorithm. ``replay_buffer_kwargs`` may set ``side_fraction``;
     without it, the class default ``default_side_fraction`` applies (None: proportional).
