@@ -22,7 +22,7 @@ from torch import nn
 from envs.contract import ObsLayout
 
 from .arch import ArchSpec
-from .point_ops import farthest_point_sample, gather, knn
+from .point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn
 
 # Coordinates and heading sit at the same channels in every layout of the contract; validity
 # is always the last channel. The other channels (classes, trail, time) are plain features.
@@ -82,6 +82,7 @@ class EmbeddingBlock(nn.Module):
         self.lin1 = nn.Linear(2 * c_in, c_out)
         self.lin2 = nn.Linear(c_out, c_out)
         self.c_in = c_in
+        self.fused = True  # GroupedMaxMLP; False: the same numbers through plain autograd
 
     def forward(self, xyz, feats, mask, fps_ordered: bool, cache: NeighbourCache | None = None, cache_key=None):
         """(B, N, 3), (B, N, C), (B, N) -> (B, S, 3), (B, S, C_out), (B, S)"""
@@ -110,14 +111,18 @@ class EmbeddingBlock(nn.Module):
 
     def _group(self, xyz, feats, c_idx, c_mask, nb):
         c_xyz = gather(xyz, c_idx)  # (B, S, 3)
+        b, s, k = nb.shape
         w_a, w_b = self.lin1.weight[:, : self.c_in], self.lin1.weight[:, self.c_in :]
         per_point = feats @ w_a.T  # (B, N, C_out)
         c_feats = gather(feats, c_idx)  # (B, S, C)
         per_centroid = c_feats @ (w_b - w_a).T + self.lin1.bias  # (B, S, C_out)
-        h = gather(per_point, nb).add_(per_centroid[:, :, None, :]).relu_()  # (B, S, K, C_out)
-        h = self.lin2(h).relu_()  # (B, S, K, C_out); in place: these tensors dominate memory traffic
-        out = h.max(dim=2).values  # (B, S, C_out); max's backward is a scatter, amax's a full mask
-        return c_xyz, out * c_mask[..., None], c_mask
+        flat_nb = (nb + (th.arange(b, device=nb.device) * per_point.shape[1]).view(b, 1, 1)).reshape(-1)
+        args = (per_point.reshape(-1, per_point.shape[-1]), per_centroid.reshape(b * s, -1), flat_nb, k)
+        if self.fused and not th.is_autocast_enabled(per_point.device.type):
+            out = GroupedMaxMLP.apply(*args, self.lin2.weight, self.lin2.bias)
+        else:
+            out = grouped_max_mlp_reference(*args, self.lin2)
+        return c_xyz, out.view(b, s, -1) * c_mask[..., None], c_mask
 
 
 class OffsetAttention(nn.Module):

@@ -84,3 +84,64 @@ def gather(feats: th.Tensor, idx: th.Tensor) -> th.Tensor:
     flat = (idx + offset).reshape(-1)  # (B*S*K,)
     out = feats.reshape(b * n, c).index_select(0, flat)  # (B*S*K, C)
     return out.view(*idx.shape, c)
+
+
+def grouped_max_mlp_reference(per_point, per_centroid, idx, k: int, linear: th.nn.Linear) -> th.Tensor:
+    """``max_k relu(linear(relu(A[nb] + P)))`` in plain autograd: :class:`GroupedMaxMLP`'s reference.
+
+    Shapes as in :class:`GroupedMaxMLP`; also the path under autocast.
+    """
+    bs = per_centroid.shape[0]
+    h = th.add(per_point.index_select(0, idx).view(bs, k, -1), per_centroid[:, None]).relu()
+    return linear(h).relu().amax(dim=1)
+
+
+class GroupedMaxMLP(th.autograd.Function):
+    """``relu(max_k(relu(A[nb] + P) W^T) + b)``: an embedding block's grouped MLP and its max.
+
+    The same numbers as ``max_k relu(Linear(relu(A[nb] + P)))`` (bias and ReLU are monotone, so
+    they commute with the max), with a hand-written backward that makes few passes over the
+    (B·S, K, C) tensors: the max's gradient goes to the entries equal to the max, split between
+    ties (duplicate neighbours), as ``amax`` does; no autograd copies of in-place views.
+
+    :param per_point: (B·N, C_in) rows, the first linear layer's share of the neighbours
+    :param per_centroid: (B·S, C_in), its share of the centroids (with the first bias)
+    :param idx: (B·S·K,) long, rows of ``per_point``, grouped by centroid
+    :param k: neighbours per centroid
+    :param weight: (C_out, C_in), the second linear layer
+    :param bias: (C_out,)
+    :return: (B·S, C_out)
+    """
+
+    @staticmethod
+    def forward(ctx, per_point, per_centroid, idx, k: int, weight, bias):
+        bs, c_in = per_centroid.shape
+        h = per_point.index_select(0, idx).view(bs, k, c_in)
+        h.add_(per_centroid[:, None]).relu_()  # (BS, K, C_in); its own storage, in place is free
+        z = th.mm(h.view(bs * k, c_in), weight.t()).view(bs, k, -1)  # (BS, K, C_out)
+        peak = z.amax(dim=1)  # (BS, C_out); amax is ten times faster than max with indices
+        out = (peak + bias).relu_()
+        ctx.save_for_backward(h, z, peak, out, weight, idx)
+        ctx.n_rows = per_point.shape[0]
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        h, z, peak, out, weight, idx = ctx.saved_tensors
+        bs, k, c_in = h.shape
+        g_peak = grad_out.masked_fill(out <= 0, 0.0)  # (BS, C_out)
+        at_peak = z == peak[:, None]  # (BS, K, C_out)
+        share = g_peak / at_peak.sum(dim=1)  # ties split the gradient, as amax does
+        g_z = at_peak * share[:, None]  # (BS, K, C_out)
+        g_z2 = g_z.view(bs * k, -1)
+        g_weight = g_z2.t() @ h.view(bs * k, c_in) if ctx.needs_input_grad[4] else None
+        g_bias = g_peak.sum(0) if ctx.needs_input_grad[5] else None
+        g_point = g_centroid = None
+        if ctx.needs_input_grad[0] or ctx.needs_input_grad[1]:
+            g_h = (g_z2 @ weight).view(bs, k, c_in).masked_fill_(h <= 0, 0.0)  # through the first ReLU
+            if ctx.needs_input_grad[1]:
+                g_centroid = g_h.sum(dim=1)
+            if ctx.needs_input_grad[0]:
+                g_point = th.zeros(ctx.n_rows, c_in, dtype=g_h.dtype, device=g_h.device)
+                g_point.index_add_(0, idx, g_h.view(bs * k, c_in))
+        return g_point, g_centroid, None, None, g_weight, g_bias

@@ -89,13 +89,19 @@ class MaskedMixin:
                             "in sb3_pointcloud.CollisionFreeWrapper or sb3_contrib's ActionMasker") from None
         return validate_masks(np.stack(raw), int(self.action_space.n), self.env.num_envs)  # (n_envs, A)
 
+    def _q_numpy(self, observation) -> np.ndarray:
+        """Q-values (B, A) of a batch of observations, as float32 numpy, for acting."""
+        obs_t, _ = self.policy.obs_to_tensor(observation)
+        with th.inference_mode():
+            return self._q_values(obs_t).float().cpu().numpy()
+
+    @staticmethod
+    def _argmax_legal(q: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        return np.where(np.asarray(masks, dtype=bool).reshape(q.shape), q, -np.inf).argmax(axis=1)
+
     def masked_argmax(self, observation: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        obs_t, vectorized = self.policy.obs_to_tensor(observation)
-        with th.no_grad():
-            q = self._q_values(obs_t).float()  # (B, A)
-        masks_t = th.as_tensor(np.asarray(masks, dtype=bool).reshape(q.shape), device=q.device)
-        q = q.masked_fill(~masks_t, th.finfo(q.dtype).min)
-        return q.argmax(dim=1).cpu().numpy()
+        """The best legal action of each observation (masks (B, A), True = legal)."""
+        return self._argmax_legal(self._q_numpy(observation), masks)
 
     @staticmethod
     def _random_legal(masks: np.ndarray) -> np.ndarray:
@@ -127,10 +133,11 @@ class MaskedMixin:
         eps = 1.0 if self.num_timesteps < learning_starts else self.exploration_rate
         explore = np.random.random(n_envs) < eps
         proposal = np.random.randint(self.action_space.n, size=n_envs)
+        q = None  # one forward per step at most: the greedy proposal and the masked re-argmax share it
         if not explore.all():
             self.policy.set_training_mode(False)
-            greedy, _ = self.policy.predict(self._last_obs, deterministic=True)
-            proposal = np.where(explore, proposal, greedy)
+            q = self._q_numpy(self._last_obs)  # (n_envs, A)
+            proposal = np.where(explore, proposal, q.argmax(axis=1))
         illegal = ~masks[np.arange(n_envs), proposal]
         self._n_proposals += n_envs
         self._n_illegal += int(illegal.sum())
@@ -143,9 +150,16 @@ class MaskedMixin:
             for i in bad:
                 reward = self._collision_reward(int(i), int(proposal[i]))
                 self.replay_buffer.add_illegal(_rows(original, i), int(proposal[i]), reward)
-            sub = self.masked_argmax(_rows(self._last_obs, bad), masks[bad])
             rand = np.random.random(len(bad)) < eps
-            actions[bad] = np.where(rand, self._random_legal(masks[bad]), sub)
+            replacement = self._random_legal(masks[bad])
+            if not rand.all():  # some take the masked argmax: it needs the Q-values
+                if q is None:
+                    self.policy.set_training_mode(False)
+                    q_bad = self._q_numpy(_rows(self._last_obs, bad))
+                else:
+                    q_bad = q[bad]
+                replacement = np.where(rand, replacement, self._argmax_legal(q_bad, masks[bad]))
+            actions[bad] = replacement
         return actions, actions
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
