@@ -79,6 +79,27 @@ def test_gradients_reach_every_parameter(env_obs):
         assert p.grad is not None and p.grad.abs().sum() > 0, name
 
 
+@pytest.mark.parametrize("arch", ["Cs64s32h4", "Ss64s32h1"])
+def test_fused_blocks_give_the_plain_autograd_numbers(env_obs, arch):
+    """GroupedMaxMLP against the same blocks through plain autograd (``fused = False``), in float64
+    (in float32, bias-before-max and bias-after-max round differently, which moves a few ties)."""
+    space, obs = env_obs
+    th.manual_seed(0)
+    ex, obs = _small(space, arch, k=8).double(), obs.double()
+    results = []
+    for fused in (True, False):
+        for block in ex.blocks:
+            block.fused = fused
+        ex.zero_grad()
+        out = ex(obs)
+        out.square().sum().backward()
+        results.append((out.detach(), {n: p.grad.clone() for n, p in ex.named_parameters()}))
+    (out_a, grads_a), (out_b, grads_b) = results
+    th.testing.assert_close(out_a, out_b, rtol=0, atol=1e-10)
+    for name in grads_a:
+        th.testing.assert_close(grads_a[name], grads_b[name], rtol=0, atol=1e-10, msg=name)
+
+
 def test_no_batchnorm_anywhere(env_obs):
     ex = _small(env_obs[0], "Cs256s128h8")
     assert not any(isinstance(m, th.nn.modules.batchnorm._BatchNorm) for m in ex.modules())

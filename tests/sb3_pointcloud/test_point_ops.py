@@ -5,7 +5,7 @@ import pytest
 import torch as th
 
 from envs.voxel_map import fps_order
-from sb3_pointcloud.point_ops import farthest_point_sample, gather, knn
+from sb3_pointcloud.point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn
 
 
 def _cloud(rng, b=3, n=40, n_valid=(40, 25, 7)):
@@ -80,3 +80,34 @@ def test_bad_shapes_are_reported():
         farthest_point_sample(th.zeros(1, 5, 3), th.ones(1, 5, dtype=th.bool), 9)
     with pytest.raises(ValueError, match="mask"):
         knn(th.zeros(1, 2, 3), th.zeros(1, 5, 3), th.ones(1, 4, dtype=th.bool), 2, th.zeros(1, 2, dtype=th.long))
+
+
+def _grouped_inputs(dtype):
+    g = th.Generator().manual_seed(0)
+    bn, bs, k, c_in, c_out = 50, 12, 5, 6, 7
+    per_point = th.randn(bn, c_in, dtype=dtype, generator=g, requires_grad=True)
+    per_centroid = th.randn(bs, c_in, dtype=dtype, generator=g, requires_grad=True)
+    idx = th.randint(0, bn, (bs * k,), generator=g)
+    idx[::k] = idx[1::k]  # duplicate neighbours (knn's padding): ties in the max
+    linear = th.nn.Linear(c_in, c_out).to(dtype)
+    return per_point, per_centroid, idx, k, linear
+
+
+def test_grouped_max_mlp_matches_plain_autograd_with_ties():
+    per_point, per_centroid, idx, k, linear = _grouped_inputs(th.float64)
+    params = (per_point, per_centroid, linear.weight, linear.bias)
+    ref = grouped_max_mlp_reference(per_point, per_centroid, idx, k, linear)
+    out = GroupedMaxMLP.apply(per_point, per_centroid, idx, k, linear.weight, linear.bias)
+    grad = th.randn_like(ref)
+    th.testing.assert_close(out, ref, rtol=0, atol=1e-12)
+    for a, b in zip(th.autograd.grad(out, params, grad), th.autograd.grad(ref, params, grad)):
+        th.testing.assert_close(a, b, rtol=0, atol=1e-12)
+    assert th.autograd.gradcheck(lambda a, p, w, b: GroupedMaxMLP.apply(a, p, idx, k, w, b), params)
+
+
+def test_grouped_max_mlp_only_computes_the_gradients_asked_for():
+    per_point, per_centroid, idx, k, linear = _grouped_inputs(th.float32)
+    per_point.requires_grad_(False)
+    out = GroupedMaxMLP.apply(per_point, per_centroid, idx, k, linear.weight, linear.bias)
+    out.sum().backward()
+    assert per_point.grad is None and per_centroid.grad is not None and linear.weight.grad is not None
