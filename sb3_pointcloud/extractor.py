@@ -118,7 +118,7 @@ class EmbeddingBlock(nn.Module):
         per_centroid = c_feats @ (w_b - w_a).T + self.lin1.bias  # (B, S, C_out)
         flat_nb = (nb + (th.arange(b, device=nb.device) * per_point.shape[1]).view(b, 1, 1)).reshape(-1)
         args = (per_point.reshape(-1, per_point.shape[-1]), per_centroid.reshape(b * s, -1), flat_nb, k)
-        if self.fused and not th.is_autocast_enabled(per_point.device.type):
+        if self.fused and (per_point.device.type == "cpu" or not th.is_autocast_enabled(per_point.device.type)):
             out = GroupedMaxMLP.apply(*args, self.lin2.weight, self.lin2.bias)
         else:
             out = grouped_max_mlp_reference(*args, self.lin2)

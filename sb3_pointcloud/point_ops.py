@@ -114,6 +114,7 @@ class GroupedMaxMLP(th.autograd.Function):
     """
 
     @staticmethod
+    @th.amp.custom_fwd(device_type="cpu", cast_inputs=th.bfloat16)  # under CPU autocast: all in bf16
     def forward(ctx, per_point, per_centroid, idx, k: int, weight, bias):
         bs, c_in = per_centroid.shape
         h = per_point.index_select(0, idx).view(bs, k, c_in)
@@ -126,6 +127,7 @@ class GroupedMaxMLP(th.autograd.Function):
         return out
 
     @staticmethod
+    @th.amp.custom_bwd(device_type="cpu")
     def backward(ctx, grad_out):
         h, z, peak, out, weight, idx = ctx.saved_tensors
         bs, k, c_in = h.shape
@@ -138,7 +140,7 @@ class GroupedMaxMLP(th.autograd.Function):
         g_bias = g_peak.sum(0) if ctx.needs_input_grad[5] else None
         g_point = g_centroid = None
         if ctx.needs_input_grad[0] or ctx.needs_input_grad[1]:
-            g_h = (g_z2 @ weight).view(bs, k, c_in).masked_fill_(h <= 0, 0.0)  # through the first ReLU
+            g_h = th.ops.aten.threshold_backward(g_z2 @ weight, h.view(bs * k, c_in), 0).view(bs, k, c_in)  # first ReLU
             if ctx.needs_input_grad[1]:
                 g_centroid = g_h.sum(dim=1)
             if ctx.needs_input_grad[0]:
