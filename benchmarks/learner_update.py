@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
+import json
 import os
 import statistics
 import sys
@@ -28,6 +29,7 @@ from naive_pct import NaivePCT  # noqa: E402
 
 from envs.search_coverage import SearchCoverageEnv  # noqa: E402
 from sb3_pointcloud.algorithms import categorical_projection  # noqa: E402
+from sb3_pointcloud.arch import ArchSpec  # noqa: E402
 from sb3_pointcloud.extractor import CPU_PRESET, PointCloudExtractor  # noqa: E402
 from sb3_pointcloud.policies import DuelingHead  # noqa: E402
 
@@ -115,6 +117,11 @@ def main(argv=None) -> None:
     p.add_argument("--no-cpu-preset", action="store_true", help="skip the CPU preset (extractor.CPU_PRESET)")
     p.add_argument("--skip-naive", action="store_true")
     p.add_argument("--fill", action="store_true", help="every one of the 513 rows valid (a full cloud)")
+    p.add_argument("--extractor-kwargs", default=None,
+                   help='JSON for every arch, e.g. the study widths \'{"k": 20, "embed_dim": 32, "block_dims": [64, 64], '
+                        '"attn_dim": 64, "egocentric": true}\' (default: the paper widths)')
+    p.add_argument("--configs", nargs="+", default=None, choices=["fp32", "fp32+shared_knn", "bf16+shared_knn"],
+                   help="which configurations to time (default: all three)")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     th.manual_seed(0)
@@ -132,9 +139,16 @@ def main(argv=None) -> None:
     res = {"fill": args.fill, "batch": B, "rows": pool.shape[1], "mean_valid_rows": round(n_valid, 1), "threads": th.get_num_threads(),
            "updates_per_s": {}}
     configs = [("fp32", {}, False), ("fp32+shared_knn", {}, True), ("bf16+shared_knn", {"bf16": True}, True)]
+    configs = [c for c in configs if args.configs is None or c[0] in args.configs]
+    widths = json.loads(args.extractor_kwargs) if args.extractor_kwargs else {}
+    if widths:
+        res["extractor_kwargs"] = widths
     for arch in args.archs:
+        n_blocks = len(ArchSpec.parse(arch).blocks)
+        arch_widths = {**widths, "block_dims": tuple(widths["block_dims"][: max(n_blocks, 1)])} if "block_dims" in widths \
+            else widths
         for name, kw, share in configs:
-            online = Ours(space, arch, **kw)
+            online = Ours(space, arch, **arch_widths, **kw)
             target = copy.deepcopy(online).eval()
             rate = time_updates(make_update(online, target, support, share), batches, args.updates)
             res["updates_per_s"][f"{arch} {name}"] = round(rate, 2)

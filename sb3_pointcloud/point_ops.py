@@ -132,9 +132,9 @@ class GroupedMaxMLP(th.autograd.Function):
         h, z, peak, out, weight, idx = ctx.saved_tensors
         bs, k, c_in = h.shape
         g_peak = grad_out.masked_fill(out <= 0, 0.0)  # (BS, C_out)
-        at_peak = z == peak[:, None]  # (BS, K, C_out)
+        at_peak = (z == peak[:, None]).to(z.dtype)  # (BS, K, C_out); one conversion, then in place
         share = g_peak / at_peak.sum(dim=1)  # ties split the gradient, as amax does
-        g_z = at_peak * share[:, None]  # (BS, K, C_out)
+        g_z = at_peak.mul_(share[:, None])  # (BS, K, C_out)
         g_z2 = g_z.view(bs * k, -1)
         g_weight = g_z2.t() @ h.view(bs * k, c_in) if ctx.needs_input_grad[4] else None
         g_bias = g_peak.sum(0) if ctx.needs_input_grad[5] else None
