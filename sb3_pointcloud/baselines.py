@@ -11,7 +11,8 @@ public API: ``action_masks()``, ``peek(a)`` / ``peek_path(actions)`` (the oracle
   sequences that revisit a pose are pruned; ties go to the higher immediate reward, then to
   the lowest index. ``Lookahead(1)`` is greedy.
 - ``Frontier``: no oracle. Walks (BFS over poses on the cells it believes free) to the
-  nearest pose from which an unobserved floor cell lies in view, and scans.
+  nearest pose, not yet tried, from which an unobserved floor cell lies in view with a clear
+  line of sight over the occupancy observed so far.
 - ``Lawnmower``: no oracle. A boustrophedon sweep of waypoints, each reached by BFS and
   faced along the sweep.
 """
@@ -24,7 +25,7 @@ from collections import deque
 
 import numpy as np
 
-from envs.contract import FLOOR, HEADING_STEPS, MOVES, Action, ObsLayout, next_pose
+from envs.contract import FLOOR, HEADING_STEPS, MOVES, OBSTACLE, TARGET, WALL, Action, ObsLayout, next_pose
 
 ROTATE_CCW = Action.ROTATE_CCW
 
@@ -162,11 +163,14 @@ class _Navigator(Baseline):
 
 
 class Frontier(_Navigator):
-    """Nearest unobserved floor cell, by BFS to a pose that has it in view.
+    """Nearest pose that would reveal an unobserved floor cell, by BFS, and go there.
 
-    A cell counts as observed when the floor voxel holding its centre is in the cloud. The
-    sensor facts (background voxel, depth range, field of view, height and pitch) come from
-    the env it runs on, so changed ``env_kwargs`` change them too.
+    A cell counts as observed when the floor voxel holding its centre is in the cloud. A pose
+    would reveal it when the cell lies in the sensor's floor view (near/far edge and field of
+    view, from the env's sensor facts) and the straight line to it crosses no cell the agent
+    has seen solid (wall, obstacle or target points, or a move its masks refused). A pose the
+    agent has stood at is never a goal again: from it the static scene looks the same, so
+    the walk cannot stall while an untried revealing pose is reachable.
     """
 
     name = "frontier"
@@ -178,8 +182,31 @@ class Frontier(_Navigator):
         self.half_fov = math.radians(cfg.sensor.fov[0]) / 2
         super().__init__(env)
 
+    def reset(self) -> None:
+        super().reset()
+        self.tried: set[tuple[int, int, int]] = set()
+
+    def _occupancy(self, xyz, cls, shape) -> np.ndarray:
+        """(nx, ny) bool: cells seen solid. A point on a face is given to both cells it touches,
+        then the cells whose floor was seen are cleared (a solid cell shows no floor)."""
+        nx, ny = shape
+        occ = np.zeros(shape, dtype=bool)
+        solid = xyz[np.isin(cls, (WALL, OBSTACLE, TARGET)), :2]
+        for dx in (-0.05, 0.05):
+            for dy in (-0.05, 0.05):
+                ij = np.floor(solid + (dx, dy)).astype(int)
+                ok = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
+                occ[ij[ok, 0], ij[ok, 1]] = True
+        floor = np.floor(xyz[cls == FLOOR, :2]).astype(int)
+        occ[np.clip(floor[:, 0], 0, nx - 1), np.clip(floor[:, 1], 0, ny - 1)] = False
+        for x, y in self.blocked:
+            occ[x, y] = True
+        return occ
+
     def act(self, obs):
         shape = self._learn(obs)
+        here = _attr(self.env, "pose")
+        self.tried.add(here)
         nx, ny = shape
         xyz, cls = self._world(obs)
         vox = {tuple(v) for v in np.floor(xyz[cls == FLOOR, :2] / self.voxel).astype(int).tolist()}
@@ -189,18 +216,30 @@ class Frontier(_Navigator):
         if not unseen:
             return int(ROTATE_CCW)
         cells = np.array(unseen, dtype=np.float64)
+        occ = self._occupancy(xyz, cls, shape)
         near, far = self.view
         tan = math.tan(self.half_fov)
+        frac = np.linspace(0.0, 1.0, int(math.ceil(3 * far)) + 2)[1:-1]  # samples strictly between
 
         def sees_unseen(pose):
+            if pose in self.tried:
+                return False
             x, y, h = pose
             fx, fy = HEADING_STEPS[h]
             d = cells - (x, y)
             depth = d[:, 0] * fx + d[:, 1] * fy
             lateral = np.abs(-d[:, 0] * fy + d[:, 1] * fx)
-            return bool(((depth >= near) & (depth <= far) & (lateral <= depth * tan)).any())
+            d = d[(depth >= near) & (depth <= far) & (lateral <= depth * tan)]
+            if not len(d):
+                return False
+            line = (x + 0.5) + d[:, None, 0] * frac, (y + 0.5) + d[:, None, 1] * frac  # (cells, samples)
+            ix, iy = np.floor(line[0]).astype(int), np.floor(line[1]).astype(int)
+            end = (ix == x + d[:, None, 0].astype(int)) & (iy == y + d[:, None, 1].astype(int))
+            start = (ix == x) & (iy == y)
+            hit = occ[np.clip(ix, 0, nx - 1), np.clip(iy, 0, ny - 1)] & ~end & ~start
+            return bool((~hit.any(axis=1)).any())
 
-        a = self._bfs(_attr(self.env, "pose"), sees_unseen, shape)
+        a = self._bfs(here, sees_unseen, shape)
         return int(a) if a is not None else int(ROTATE_CCW)
 
 

@@ -196,6 +196,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--out", default="results/episode")
     r.set_defaults(func=cmd_record_episode)
+
+    from . import study, study_report
+
+    study.add_parser(sub)
+    study_report.add_parser(sub)
     return p
 
 

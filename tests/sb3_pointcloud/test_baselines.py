@@ -88,3 +88,22 @@ def test_unknown_baseline_is_a_clear_error():
         make_baseline("gredy", env)
     with pytest.raises(ValueError, match="lookahead needs an integer"):
         make_baseline("lookahead-x", env)
+
+
+def test_frontier_explores_multiroom_and_beats_random_legal():
+    """Behind interior walls a pose can be in range of an unseen cell and still never see it: the
+    frontier must not wait there (it once stalled at 72.8 points while random legal got 153.6)."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from sb3_pointcloud.evaluation import run_agent
+
+    env = gym.make("SearchCoverage-MultiRoom-v0", max_episode_steps=50)
+    finals = {}
+    for name in ("frontier", "random"):
+        run = run_agent(make_baseline(name, env, seed=0), env, episodes=2, steps=50, seed=1000)
+        finals[name] = run["points"][:, -1].mean()
+        if name == "frontier":
+            assert (run["points"][:, 50] > run["points"][:, 25] + 40).all(), "still finding points after step 25"
+    assert finals["frontier"] > 2 * finals["random"], finals
+

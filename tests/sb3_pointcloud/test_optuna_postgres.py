@@ -86,3 +86,31 @@ def test_two_workers_share_one_postgres_study(postgres_url, tmp_path):
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(done) == 2, [t.state for t in study.trials]
     assert {"learning_rate", "n_steps", "arch", "target_update_interval"} <= set(done[0].params)
+
+
+@pytest.mark.slow
+def test_study_grid_on_postgres_with_two_workers(postgres_url, tmp_path):
+    import optuna
+    from test_study import _study
+
+    optuna.storages.RDBStorage(postgres_url)  # the schema, once, before the workers race for it
+    cmd = _study(tmp_path, "--storage", postgres_url, "--study-name", "grid", "--heartbeat", "2", "--grace-period", "10")
+    procs = [subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for _ in range(2)]
+    for p in procs:
+        out, _ = p.communicate(timeout=600)
+        assert p.returncode == 0, out[-3000:]
+    study = optuna.load_study(study_name="grid", storage=postgres_url)
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert sorted(t.params["arch"] for t in done) == ["Cs32h1", "Cs32h2"]
+    assert all(len(t.user_attrs["finals"]) == 2 for t in done)
+
+
+@pytest.mark.slow
+def test_study_on_postgres_reruns_a_killed_workers_grid_point(postgres_url, tmp_path):
+    """Optuna's RDB heartbeat fails the killed trial; its retry callback queues the point again."""
+    import optuna
+    from test_study import kill_mid_trial_and_rerun
+
+    kill_mid_trial_and_rerun(tmp_path, "--storage", postgres_url, "--study-name", "killed",
+                             load=lambda: optuna.load_study(study_name="killed", storage=postgres_url))
