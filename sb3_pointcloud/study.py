@@ -2,7 +2,8 @@
 
 ``python -m sb3_pointcloud study --study-dir results/arch_study --archs Cs32h1 Cs32h8 --seeds 0 1 2``
 
-Each trial is one grid point (Optuna's ``GridSampler``): it trains with the zoo pipeline and
+Each trial is one grid point (Optuna's ``GridSampler``, in the order given: every seed of the
+first arch, then the next arch): it trains with the zoo pipeline and
 our config for ``--algo`` / ``--env``, the arch and the study's widths put into the policy's
 extractor, with masked evaluations every ``--eval-freq`` steps; then it plays the paper's
 protocol (``--protocol-episodes`` x ``--protocol-steps``, layouts ``0..N-1``). The trial's value
@@ -107,6 +108,23 @@ def _parse_env_kwargs(items) -> dict:
 
 def search_space(config: dict) -> dict[str, list]:
     return {"arch": config["archs"], "seed": config["seeds"], **config["factors"]}
+
+
+def ordered_grid_sampler(space: dict[str, list]):
+    """Optuna's GridSampler, taking the grid points in the order given (archs as listed, every
+    seed of an arch before the next arch) instead of its seeded shuffle: a study stopped early
+    then holds complete sets of seeds for the first archs, which the claims need."""
+    from optuna.samplers import GridSampler
+
+    class OrderedGridSampler(GridSampler):
+        def __init__(self, search_space):
+            super().__init__(search_space, seed=0)
+            names = sorted(search_space)  # GridSampler's own order of a grid point's values
+            rank = {n: {repr(v): i for i, v in enumerate(search_space[n])} for n in names}
+            order = ["arch", "seed", *[n for n in names if n not in ("arch", "seed")]]
+            self._all_grids.sort(key=lambda g: [rank[n][repr(g[names.index(n)])] for n in order])
+
+    return OrderedGridSampler(space)
 
 
 # ----------------------------------------------------------------------------- storage
@@ -319,8 +337,6 @@ def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False
 def run_worker(args) -> int:
     """Create or join the study, then run grid points until the grid is done (or ``--n-trials``)."""
     import optuna
-    from optuna.samplers import GridSampler
-
     try:
         config = study_config(args)
     except ValueError as err:
@@ -329,7 +345,7 @@ def run_worker(args) -> int:
     storage = open_storage(args.storage, args.study_dir, args.heartbeat, args.grace_period, args.max_retry)
     space = search_space(config)
     study = optuna.create_study(study_name=args.study_name, storage=storage, direction="maximize",
-                                sampler=GridSampler(space, seed=0), load_if_exists=True)
+                                sampler=ordered_grid_sampler(space), load_if_exists=True)
     known = study.user_attrs.get("config")
     if known is None:
         study.set_user_attr("config", config)

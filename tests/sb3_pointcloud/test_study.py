@@ -173,3 +173,18 @@ def test_stale_journal_trials_are_failed_and_queued_again(tmp_path):
     states = [t.state.name for t in study.trials]
     assert states == ["RUNNING", "FAIL", "WAITING"] and study.trials[2].params == study.trials[1].params
     assert not beat.exists()
+
+
+def test_grid_points_come_arch_by_arch_in_the_order_given(tmp_path):
+    import optuna
+
+    space = {"arch": ["Ss0s0h8", "Cs32h1"], "seed": [2, 0], "gamma": [0.99, 0.9]}
+    study = optuna.create_study(sampler=st.ordered_grid_sampler(space))
+    seen = []
+
+    def objective(trial):
+        seen.append(tuple(trial.suggest_categorical(k, v) for k, v in space.items()))
+        return 0.0
+
+    study.optimize(objective, n_trials=10)  # the sampler stops the study when the grid is done
+    assert seen == [(a, s, g) for a in space["arch"] for s in space["seed"] for g in space["gamma"]]
