@@ -8,6 +8,8 @@
   unmasked argmax with ``--unmasked``.
 - ``evaluate`` (the paper's protocol), ``plot-training`` (learning curves from monitor logs)
   and ``record-episode`` (trajectory figure, GIF, PLY).
+- ``study`` (a grid of training runs as one Optuna study, :mod:`sb3_pointcloud.study`) and
+  ``study-report`` (its figures and rliable aggregates, :mod:`sb3_pointcloud.study_report`).
 """
 
 from __future__ import annotations
