@@ -60,8 +60,8 @@ class MaskedQRDQN(MaskedAlgorithm, QRDQN):
             next_quant = self.quantile_net_target(data.next_observations)  # (B, N, A)
             chooser = self.quantile_net(data.next_observations) if self.double_q else next_quant
             next_a = self._legal_next(chooser.mean(dim=1), data).argmax(dim=1)  # (B,)
-            next_quant = next_quant[th.arange(b), :, next_a]  # (B, N)
+            next_quant = next_quant[th.arange(b, device=next_a.device), :, next_a]  # (B, N)
             target = data.rewards + (1 - data.dones) * data.discounts * next_quant  # (B, N)
         current = self.quantile_net(data.observations)  # (B, N, A)
-        current = current[th.arange(b), :, data.actions.view(-1).long()]  # (B, N)
+        current = current[th.arange(b, device=current.device), :, data.actions.view(-1).long()]  # (B, N)
         return quantile_huber_per_sample(current, target)

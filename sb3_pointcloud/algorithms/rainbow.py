@@ -99,8 +99,8 @@ class Rainbow(MaskedAlgorithm, DQN):
             else:
                 next_q = (next_probs * support).sum(-1)
             next_a = self._legal_next(next_q, data).argmax(dim=1)  # (B,) expected Q masked, not logits
-            m = categorical_projection(next_probs[th.arange(b), next_a], data.rewards, data.dones,
+            m = categorical_projection(next_probs[th.arange(b, device=next_a.device), next_a], data.rewards, data.dones,
                                        data.discounts, support)  # (B, Z)
         logits = self.q_net.logits(data.observations).float()  # (B, A, Z)
-        log_p = logits[th.arange(b), data.actions.view(-1).long()].log_softmax(-1)  # (B, Z)
+        log_p = logits[th.arange(b, device=logits.device), data.actions.view(-1).long()].log_softmax(-1)  # (B, Z)
         return -(m * log_p).sum(-1)  # (B,) cross-entropy, also the PER priority

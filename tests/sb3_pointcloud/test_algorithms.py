@@ -266,3 +266,17 @@ def test_stored_next_mask_is_the_terminal_observations_after_a_vec_env_timeout()
     # The precondition that makes this a test: the next episode, which the VecEnv already
     # shows, starts with another mask.
     assert not np.array_equal(env.reset_infos[0]["action_mask"], info["action_mask"])
+
+
+@pytest.mark.skipif(not th.cuda.is_available(), reason="no CUDA device here (the GPU path runs where one is)")
+@pytest.mark.parametrize("algo", ALGOS)
+def test_training_and_masked_predict_on_cuda(algo):
+    """device="cuda" with no other change: extractor, batches sampled to the device, targets, masks."""
+    env = _make()
+    model = _model(algo, env, device="cuda", prioritized=True, n_steps=3)
+    model.learn(80)
+    assert model.policy.device.type == "cuda" and model._n_updates > 0
+    obs = env.reset()
+    masks = np.stack(env.env_method("action_masks"))
+    actions, _ = model.predict(obs, deterministic=True, action_masks=masks)
+    assert masks[np.arange(len(actions)), actions].all()
