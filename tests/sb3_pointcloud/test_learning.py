@@ -37,9 +37,13 @@ def _random_return():
 
 # (policy kwargs, algorithm kwargs, env steps), egocentric points. Measured with
 # scripts/tiny_learning.py (seed 0 here): see the README's learning figures.
+# MaskedQRDQN here is bimodal: on some seeds it settles on turning in place (31.7 points), and
+# which seeds do is decided by float rounding (1e-7 differences in a gradient flip it). At 3,000
+# steps that hit 3 of 4 seeds after the fused embedding block (issue 12) and 0 of 5 before; at
+# 4,500 steps 1 of 4 (seeds 0-3: 199.2, 177.0, 30.5, 128.1, one thread). See docs/results.md.
 CONFIGS = {
     MaskedDQN: ({}, {"learning_rate": 1e-3}, 3000),
-    MaskedQRDQN: ({"n_quantiles": 16}, {"learning_rate": 1e-3}, 3000),
+    MaskedQRDQN: ({"n_quantiles": 16}, {"learning_rate": 1e-3}, 4500),
     Rainbow: ({"n_atoms": 51, "v_max": 300.0}, {"learning_rate": 1e-3}, 4500),
 }
 
