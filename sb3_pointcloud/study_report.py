@@ -15,7 +15,9 @@ a database study needs no shared files) and writes to ``--out`` (default: the st
 
 Verdicts: a claim "X is better than Y" is *confirmed* when the CI of P(X > Y) lies above 0.5,
 *contradicted* when it lies below, *inconclusive* otherwise; "X and Y converge to the same
-result" is *consistent* when the CI contains 0.5, *contradicted* when it does not.
+result" is *consistent* when the CI contains 0.5, *contradicted* when it does not. A test with
+fewer than 3 training seeds of an arch gets no verdict (the bootstrap over runs cannot see the
+seed-to-seed spread); a baseline is one deterministic run over the same layouts.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ CLAIMS = (
      "tests": (("Ss256s128h8", "Ss0s0h8", "final", ">"), ("Cs256s128h8", "Ss0s0h8", "final", ">"))},
 )
 BASELINES = ("random", "greedy")
+MIN_SEEDS = 3  # a verdict needs at least this many training seeds of each arch it compares
 
 
 def load_runs(study) -> tuple[dict, dict[str, list[dict]]]:
@@ -213,8 +216,10 @@ def build_report(config: dict, runs: dict[str, list[dict]], baselines: dict[str,
                 entry["verdict"] = "not run"
             else:
                 p, lo, hi = prob_improvement(xs, ys)
-                entry.update(p=round(p, 3), ci=[round(lo, 3), round(hi, 3)], runs=[len(xs), len(ys)],
-                             verdict=verdict(rel, lo, hi))
+                entry.update(p=round(p, 3), ci=[round(lo, 3), round(hi, 3)], runs=[len(xs), len(ys)])
+                few = len(xs) < MIN_SEEDS or (y not in baselines and len(ys) < MIN_SEEDS)
+                # With one or two runs the bootstrap over runs cannot see the seed-to-seed spread.
+                entry["verdict"] = f"too few seeds (needs {MIN_SEEDS})" if few else verdict(rel, lo, hi)
             tests.append(entry)
         claims.append({"id": c["id"], "text": c["text"], "tests": tests})
     base = {n: {"final_mean": round(float(np.mean(b["finals"])), 2), "auc_mean": round(float(np.mean(b["aucs"])), 2)}

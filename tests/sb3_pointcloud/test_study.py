@@ -57,7 +57,7 @@ def test_two_workers_share_one_journal_and_the_report_reads_it(tmp_path):
     report = json.loads((tmp_path / "study" / "report.json").read_text())
     assert set(report["archs"]) == {"Cs32h1", "Cs32h2"} and set(report["baselines"]) == {"random", "greedy"}
     claim3 = next(c for c in report["claims"] if c["id"] == 3)
-    assert claim3["tests"][0]["verdict"] in ("confirmed", "contradicted", "inconclusive")  # Cs32h1 vs random: run
+    assert "p" in claim3["tests"][0] and claim3["tests"][0]["verdict"] == "too few seeds (needs 3)"  # 1 seed
     assert claim3["tests"][1]["verdict"] == "not run"  # no Cs32h8 in this grid
     assert (tmp_path / "study" / "claim_3.png").stat().st_size > 5000
     # A finished grid: a new worker has nothing to do.
@@ -188,3 +188,30 @@ def test_grid_points_come_arch_by_arch_in_the_order_given(tmp_path):
 
     study.optimize(objective, n_trials=10)  # the sampler stops the study when the grid is done
     assert seen == [(a, s, g) for a in space["arch"] for s in space["seed"] for g in space["gamma"]]
+
+
+def _run(arch, seed, finals, evals):
+    return {"params": {"arch": arch, "seed": seed}, "finals": finals, "aucs": [f / 2 for f in finals],
+            "curve": {"eval_steps": [1, 2], "eval_mean": evals, "train_steps": [1, 2], "train_return_ema99": evals},
+            "train_seconds": 60.0}
+
+
+def test_report_verdicts_on_hand_made_runs():
+    runs = {"Cs32h1": [_run("Cs32h1", s, [100.0 + s, 90.0], [10.0, 20.0]) for s in range(3)],
+            "Cs32h8": [_run("Cs32h8", s, [100.0 + s, 90.0], [30.0, 40.0]) for s in range(3)],
+            "Cs256s128h1": [_run("Cs256s128h1", 0, [1.0, 1.0], [1.0, 1.0])]}
+    baselines = {"random": {"finals": [50.0, 95.0], "aucs": [25.0, 40.0]}}
+    config = {"algo": "rainbow", "env": "SearchCoverage-v0", "n_timesteps": 10, "widths": {}, "protocol_episodes": 2,
+              "protocol_steps": 10}
+    report = sr.build_report(config, runs, baselines)
+    tests = {(c["id"], t["x"], t["y"], t["metric"]): t for c in report["claims"] for t in c["tests"]}
+    # Cs32h1 beats random on layout 0 in every run, loses on layout 1: P = 0.5, inconclusive.
+    t = tests[(3, "Cs32h1", "random", "final")]
+    assert t["p"] == pytest.approx(0.5) and t["verdict"] == "inconclusive"
+    # Eight heads' masked evaluations are higher in every run: P = 1, confirmed; finals equal: consistent.
+    assert tests[(2, "Cs32h8", "Cs32h1", "learning")]["p"] == pytest.approx(1.0)
+    assert tests[(2, "Cs32h8", "Cs32h1", "learning")]["verdict"] == "confirmed"
+    assert tests[(2, "Cs32h8", "Cs32h1", "final")]["verdict"] == "consistent"
+    assert tests[(1, "Cs256s128h1", "Ss512s512h1", "final")]["verdict"] == "not run"
+    assert report["archs"]["Cs32h1"]["final_per_seed"] == [95.0, 95.5, 96.0]
+    assert "| Cs32h8 | 3 |" in sr.markdown(report)
