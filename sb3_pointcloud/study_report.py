@@ -7,7 +7,7 @@ a database study needs no shared files) and writes to ``--out`` (default: the st
 
 - ``claim_<n>.png`` for each of the paper's claims: the training returns smoothed with the
   paper's EMA 0.99 (left) and the masked evaluations during training (right), the mean over
-  seeds with its 95 % t-interval shaded;
+  seeds with its 95 % t-interval shaded, and the baselines' protocol means as dashed lines;
 - ``report.json`` and ``report.md``: per arch, each seed's protocol points at the last step;
   the IQM over runs x layouts with a stratified-bootstrap 95 % CI (rliable), the same for the
   area under the points-versus-step curve; per claim, rliable's probability of improvement
@@ -157,7 +157,7 @@ def _t_band(curves: list[tuple[np.ndarray, np.ndarray]], n: int = 100):
     return grid, mean, mean - half, mean + half
 
 
-def plot_claim(claim: dict, runs: dict[str, list[dict]], path: str) -> bool:
+def plot_claim(claim: dict, runs: dict[str, list[dict]], path: str, baselines: dict | None = None) -> bool:
     from .plots import _plt
 
     archs = [a for a in claim["archs"] if a in runs]
@@ -175,6 +175,9 @@ def plot_claim(claim: dict, runs: dict[str, list[dict]], path: str) -> bool:
             grid, mean, lo, hi = band
             ax.plot(grid, mean, color=colour, label=f"{arch} ({len(runs[arch])} seeds)")
             ax.fill_between(grid, lo, hi, color=colour, alpha=0.2, linewidth=0)
+    for j, (name, b) in enumerate((baselines or {}).items()):  # their protocol means, for scale
+        axes[1].axhline(float(np.mean(b["finals"])), color="0.4", linestyle=("--", ":")[j % 2], linewidth=0.9,
+                        label=f"{name} (protocol, step 100)")
     axes[0].set_title("training return, EMA 0.99")
     axes[1].set_title("masked evaluation during training")
     for ax in axes:
@@ -269,7 +272,7 @@ def run_report(args) -> int:
     baselines = baseline_runs(config, args.study_dir) if not args.no_baselines else {}
     report = build_report(config, runs, baselines)
     for c in CLAIMS:
-        if plot_claim(c, runs, os.path.join(out, f"claim_{c['id']}.png")):
+        if plot_claim(c, runs, os.path.join(out, f"claim_{c['id']}.png"), baselines):
             report.setdefault("figures", []).append(f"claim_{c['id']}.png")
     text = markdown(report)
     _atomic_write(os.path.join(out, "report.json"), lambda f: json.dump(report, f, indent=1))
