@@ -213,11 +213,10 @@ def fail_stale_journal_trials(study, study_dir: str, grace: int, max_retry: int)
 def _trial_config(config: dict, params: dict, run_dir: str) -> str:
     """The zoo config of one grid point: ours for algo/env, the arch and widths in the
     extractor, the study's budget, checkpoints in ``run_dir/checkpoint``."""
-    from .zoo import config_path
+    from .zoo import config_kwargs, config_section
 
-    with open(config_path(config["algo"])) as f:
-        section = dict(yaml.safe_load(f)[config["env"]])
-    pk = eval(section.get("policy_kwargs", "dict()"), {"dict": dict})  # noqa: S307 - our own YAML
+    section = config_section(config["algo"], config["env"])
+    pk = config_kwargs(section, "policy_kwargs")
     fe = dict(pk.get("features_extractor_kwargs", {}))
     fe.update({k: tuple(v) if isinstance(v, list) else v for k, v in config["widths"].items()})
     fe["arch"] = str(ArchSpec.parse(params["arch"]))

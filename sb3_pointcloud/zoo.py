@@ -68,21 +68,41 @@ SAMPLERS = {"masked_dqn": sample_masked_dqn_params, "masked_qrdqn": sample_maske
             "rainbow": sample_rainbow_params}
 
 
+def config_sections(algo: str) -> dict[str, dict[str, Any]]:
+    """Every section of the shipped ``<algo>.yml``: env ids and ``<preset>-<env id>``."""
+    with open(config_path(algo)) as f:
+        return yaml.safe_load(f)
+
+
+def config_section(algo: str, env_id: str, preset: str | None = None) -> dict[str, Any]:
+    """A copy of the shipped ``<algo>.yml``'s section for ``env_id`` (with ``preset``: its
+    ``<preset>-<env id>`` section)."""
+    configs = config_sections(algo)
+    key = f"{preset}-{env_id}" if preset else env_id
+    if key not in configs:
+        if preset:
+            options = sorted({k.rsplit("-" + env_id, 1)[0] for k in configs if k.endswith(env_id) and k != env_id})
+            raise ValueError(f"no preset {preset!r} for {env_id!r} in {config_path(algo)}; presets: {options or 'none'}")
+        raise ValueError(f"no section for env {env_id!r} in {config_path(algo)}; sections: {sorted(configs)}")
+    return dict(configs[key])
+
+
+def config_kwargs(section: dict[str, Any], name: str) -> dict[str, Any]:
+    """A ``dict(...)`` string of a config section (``policy_kwargs``, ``replay_buffer_kwargs``), as
+    the zoo evaluates it; ``{}`` where the section has none."""
+    return eval(section.get(name, "dict()"), {"dict": dict})  # noqa: S307 - our own shipped YAML
+
+
 def preset_config(algo: str, env_id: str, preset: str | None, arch: str | None, out_dir: str) -> str:
     """A config file for the zoo: ``preset`` (e.g. ``paper``) and ``arch`` applied to ``env_id``.
 
     The zoo looks up hyperparameters by env id, so a preset's section is written under it.
     """
-    with open(config_path(algo)) as f:
-        configs = yaml.safe_load(f)
     key = f"{preset}-{env_id}" if preset else env_id
-    if key not in configs:
-        options = sorted({k.rsplit("-" + env_id, 1)[0] for k in configs if k.endswith(env_id) and k != env_id})
-        raise ValueError(f"no preset {preset!r} for {env_id!r} in {config_path(algo)}; presets: {options or 'none'}")
-    section = dict(configs[key])
+    section = config_section(algo, env_id, preset)
     if arch:
         spec = ArchSpec.parse(arch)
-        pk = eval(section.get("policy_kwargs", "dict()"), {"dict": dict})  # noqa: S307 - our own YAML
+        pk = config_kwargs(section, "policy_kwargs")
         pk.setdefault("features_extractor_kwargs", {})["arch"] = str(spec)
         section["policy_kwargs"] = repr(pk)
     os.makedirs(out_dir, exist_ok=True)
@@ -121,4 +141,4 @@ def inference_classes() -> dict[str, type]:
     return {name: _small_buffer_load(cls) for name, cls in ZOO_ALGOS.items()}
 
 
-__all__ = ["config_path", "preset_config", "ZOO_ALGOS", "SAMPLERS", "PAPER_ARCHS"]
+__all__ = ["config_path", "config_sections", "config_section", "config_kwargs", "preset_config", "ZOO_ALGOS", "SAMPLERS", "PAPER_ARCHS"]
