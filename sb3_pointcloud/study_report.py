@@ -31,7 +31,8 @@ from .evaluation import _atomic_write
 
 # The paper's claims about its architectures (§V), as tests on the study's runs. A test is
 # (x, y, metric, relation): metric "final" = the protocol's points at the last step per layout;
-# "learning" = the mean of the masked evaluations over training (how fast it learns).
+# "learning" = the masked evaluations during training, one task per evaluation step (how fast
+# it learns: P(X > Y) is then the chance that X is ahead at a random point of training).
 CLAIMS = (
     {"id": 1, "text": "Cs256s128h1 overtakes Ss512s512h1 at the end",
      "archs": ("Cs256s128h1", "Ss512s512h1"), "tests": (("Cs256s128h1", "Ss512s512h1", "final", ">"),)},
@@ -100,7 +101,13 @@ def _scores(runs: list[dict], metric: str) -> np.ndarray:
     if metric == "auc":
         return np.array([r["aucs"] for r in runs], dtype=np.float64)
     if metric == "learning":
-        return np.array([[np.mean(r["curve"]["eval_mean"]) if r["curve"]["eval_mean"] else np.nan] for r in runs])
+        # The evaluation steps every run has (a run resumed from a checkpoint may repeat one:
+        # its latest value counts), as tasks.
+        per_run = [dict(zip(r["curve"]["eval_steps"], r["curve"]["eval_mean"])) for r in runs]
+        steps = sorted(set.intersection(*(set(d) for d in per_run))) if per_run else []
+        if not steps:
+            return np.full((len(runs), 1), np.nan)
+        return np.array([[d[s] for s in steps] for d in per_run], dtype=np.float64)
     raise ValueError(f"unknown metric {metric!r}")
 
 
@@ -201,7 +208,7 @@ def build_report(config: dict, runs: dict[str, list[dict]], baselines: dict[str,
             "final_per_seed": [round(float(v), 2) for v in finals.mean(1)],
             "final_iqm": [round(v, 2) for v in iqm(finals)],
             "auc_iqm": [round(v, 2) for v in iqm(aucs)],
-            "learning_per_seed": [round(float(v), 2) for v in _scores(rs, "learning")[:, 0]],
+            "learning_per_seed": [round(float(v), 2) for v in _scores(rs, "learning").mean(1)],
             "train_minutes_per_run": round(float(np.mean([r.get("train_seconds", np.nan) for r in rs])) / 60, 1),
         }
     pool = {**{a: rs for a, rs in runs.items()}}
@@ -210,11 +217,13 @@ def build_report(config: dict, runs: dict[str, list[dict]], baselines: dict[str,
         tests = []
         for x, y, metric, rel in c["tests"]:
             entry = {"x": x, "y": y, "metric": metric, "relation": rel}
-            xs = _scores(pool[x], metric) if x in pool else None
+            xs = ys = None
             if y in baselines and metric == "final":
                 ys = np.array([baselines[y]["finals"]], dtype=np.float64)
-            else:
-                ys = _scores(pool[y], metric) if y in pool else None
+                xs = _scores(pool[x], metric) if x in pool else None
+            elif x in pool and y in pool:  # scored together: the same tasks (layouts, eval steps)
+                both = _scores(pool[x] + pool[y], metric)
+                xs, ys = both[: len(pool[x])], both[len(pool[x]):]
             if xs is None or ys is None or np.isnan(xs).any() or np.isnan(ys).any():
                 entry["verdict"] = "not run"
             else:

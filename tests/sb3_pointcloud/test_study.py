@@ -212,6 +212,11 @@ def test_report_verdicts_on_hand_made_runs():
     assert tests[(2, "Cs32h8", "Cs32h1", "learning")]["p"] == pytest.approx(1.0)
     assert tests[(2, "Cs32h8", "Cs32h1", "learning")]["verdict"] == "confirmed"
     assert tests[(2, "Cs32h8", "Cs32h1", "final")]["verdict"] == "consistent"
+    # Learning is scored per evaluation step: ahead at the first, behind at the second: P = 0.5.
+    runs["Cs32h8"] = [_run("Cs32h8", s, [100.0 + s, 90.0], [30.0, 5.0]) for s in range(3)]
+    t = {(c["id"], t["x"], t["metric"]): t for c in sr.build_report(config, runs, baselines)["claims"] for t in c["tests"]}
+    assert t[(2, "Cs32h8", "learning")]["p"] == pytest.approx(0.5)
+    assert t[(2, "Cs32h8", "learning")]["verdict"] == "inconclusive"
     assert tests[(1, "Cs256s128h1", "Ss512s512h1", "final")]["verdict"] == "not run"
     assert report["archs"]["Cs32h1"]["final_per_seed"] == [95.0, 95.5, 96.0]
     assert "| Cs32h8 | 3 |" in sr.markdown(report)
