@@ -305,9 +305,11 @@ def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False
         argv += ["-i", resume]
     if progress:
         argv.append("--progress")
-    t0 = time.time()
+    import torch as th
+
+    t0, cpu0 = time.time(), time.process_time()
     cli_main(argv)
-    train_s = time.time() - t0
+    train_s, train_cpu_s = time.time() - t0, time.process_time() - cpu0
     model_path = _final_model(log_root, config["env"])
     # The training env's options (sensor, scene), the protocol's length, the model's memory options.
     env_kwargs = {k: v for k, v in config["env_kwargs"].items() if k not in ("max_episode_steps", "time_horizon")}
@@ -320,6 +322,9 @@ def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False
     summary = summarize(run)
     result = {
         "params": params, "model": os.path.relpath(model_path, study_dir), "train_seconds": round(train_s, 1),
+        # Wall time includes any time the run was paused or shared the cores; CPU time (all
+        # threads) and the thread count do not depend on what else ran.
+        "train_cpu_seconds": round(train_cpu_s, 1), "torch_threads": th.get_num_threads(),
         "resumed_from": os.path.relpath(resume, study_dir) if resume else None,
         "final_points": summary["final_points"]["mean"], "auc": summary["auc"]["mean"],
         "finals": pts[:, -1].astype(int).tolist(), "aucs": np.round(pts[:, 1:].mean(axis=1), 3).tolist(),
@@ -375,7 +380,8 @@ def run_worker(args) -> int:
         beat = FileHeartbeat(args.study_dir, trial._trial_id, args.heartbeat) if journal else contextlib.nullcontext()
         with beat:
             result = run_trial(config, params, args.study_dir, progress=args.progress)
-        for key in ("final_points", "auc", "finals", "aucs", "curve", "train_seconds", "model", "resumed_from"):
+        for key in ("final_points", "auc", "finals", "aucs", "curve", "train_seconds", "train_cpu_seconds",
+                    "torch_threads", "model", "resumed_from"):
             trial.set_user_attr(key, result[key])
         return result["final_points"]
 

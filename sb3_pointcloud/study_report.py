@@ -199,6 +199,12 @@ def plot_claim(claim: dict, runs: dict[str, list[dict]], path: str, baselines: d
     return True
 
 
+def _mean_minutes(seconds: list) -> float | None:
+    """Mean minutes over the runs that recorded them (runs of older versions did not)."""
+    known = [v for v in seconds if v is not None]
+    return round(float(np.mean(known)) / 60, 1) if known else None
+
+
 def build_report(config: dict, runs: dict[str, list[dict]], baselines: dict[str, dict]) -> dict:
     archs = {}
     for arch, rs in runs.items():
@@ -210,6 +216,7 @@ def build_report(config: dict, runs: dict[str, list[dict]], baselines: dict[str,
             "auc_iqm": [round(v, 2) for v in iqm(aucs)],
             "learning_per_seed": [round(float(v), 2) for v in _scores(rs, "learning").mean(1)],
             "train_minutes_per_run": round(float(np.mean([r.get("train_seconds", np.nan) for r in rs])) / 60, 1),
+            "train_cpu_minutes_per_run": _mean_minutes([r.get("train_cpu_seconds") for r in rs]),
         }
     pool = {**{a: rs for a, rs in runs.items()}}
     claims = []
@@ -244,14 +251,16 @@ def markdown(report: dict) -> str:
     lines = [f"Study: {cfg['algo']} on {cfg['env']}, {cfg['n_timesteps']:,} env steps per run, widths {cfg['widths']}; "
              f"protocol {cfg['protocol_episodes']} layouts x {cfg['protocol_steps']} steps.", "",
              "| arch | seeds | points at the last step, per seed | IQM (95 % CI) | AUC IQM (95 % CI) | "
-             "learning (mean masked eval) per seed | minutes per run |", "|---|---|---|---|---|---|---|"]
+             "learning (mean masked eval) per seed | wall minutes per run | CPU minutes per run |",
+             "|---|---|---|---|---|---|---|---|"]
     for arch, a in sorted(report["archs"].items()):
         f, u = a["final_iqm"], a["auc_iqm"]
         lines.append(f"| {arch} | {len(a['seeds'])} | {' / '.join(f'{v:.1f}' for v in a['final_per_seed'])} | "
                      f"{f[0]:.1f} [{f[1]:.1f}, {f[2]:.1f}] | {u[0]:.1f} [{u[1]:.1f}, {u[2]:.1f}] | "
-                     f"{' / '.join(f'{v:.1f}' for v in a['learning_per_seed'])} | {a['train_minutes_per_run']} |")
+                     f"{' / '.join(f'{v:.1f}' for v in a['learning_per_seed'])} | {a['train_minutes_per_run']} | "
+                     f"{'-' if a.get('train_cpu_minutes_per_run') is None else a['train_cpu_minutes_per_run']} |")
     for n, b in report["baselines"].items():
-        lines.append(f"| {n} (baseline) | - | {b['final_mean']:.1f} | | {b['auc_mean']:.1f} (mean) | | |")
+        lines.append(f"| {n} (baseline) | - | {b['final_mean']:.1f} | | {b['auc_mean']:.1f} (mean) | | | |")
     lines += ["", "| claim | test | P(X > Y) (95 % CI) | runs X, Y | verdict |", "|---|---|---|---|---|"]
     for c in report["claims"]:
         for t in c["tests"]:

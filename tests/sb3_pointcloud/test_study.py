@@ -48,6 +48,7 @@ def test_two_workers_share_one_journal_and_the_report_reads_it(tmp_path):
     for t in done:
         assert len(t.user_attrs["finals"]) == 2 and t.value == pytest.approx(np.mean(t.user_attrs["finals"]))
         assert t.user_attrs["curve"]["eval_steps"] == [60, 120] and t.user_attrs["curve"]["train_steps"]
+        assert 0 < t.user_attrs["train_cpu_seconds"] and t.user_attrs["torch_threads"] >= 1
         run = tmp_path / "study" / "runs" / st.grid_key(t.params)
         assert json.loads((run / "result.json").read_text())["finals"] == t.user_attrs["finals"]
         assert not (run / "checkpoint").exists()  # a finished point keeps its model, not its buffer
@@ -200,6 +201,7 @@ def test_report_verdicts_on_hand_made_runs():
     runs = {"Cs32h1": [_run("Cs32h1", s, [100.0 + s, 90.0], [10.0, 20.0]) for s in range(3)],
             "Cs32h8": [_run("Cs32h8", s, [100.0 + s, 90.0], [30.0, 40.0]) for s in range(3)],
             "Cs256s128h1": [_run("Cs256s128h1", 0, [1.0, 1.0], [1.0, 1.0])]}
+    runs["Cs32h1"][0]["train_cpu_seconds"] = 120.0
     baselines = {"random": {"finals": [50.0, 95.0], "aucs": [25.0, 40.0]}}
     config = {"algo": "rainbow", "env": "SearchCoverage-v0", "n_timesteps": 10, "widths": {}, "protocol_episodes": 2,
               "protocol_steps": 10}
@@ -219,4 +221,6 @@ def test_report_verdicts_on_hand_made_runs():
     assert t[(2, "Cs32h8", "learning")]["verdict"] == "inconclusive"
     assert tests[(1, "Cs256s128h1", "Ss512s512h1", "final")]["verdict"] == "not run"
     assert report["archs"]["Cs32h1"]["final_per_seed"] == [95.0, 95.5, 96.0]
+    assert report["archs"]["Cs32h1"]["train_cpu_minutes_per_run"] == pytest.approx(2.0)  # only seed 0 recorded it
+    assert report["archs"]["Cs32h8"]["train_cpu_minutes_per_run"] is None
     assert "| Cs32h8 | 3 |" in sr.markdown(report)
