@@ -124,6 +124,26 @@ def ordered_grid_sampler(space: dict[str, list]):
             order = ["arch", "seed", *[n for n in names if n not in ("arch", "seed")]]
             self._all_grids.sort(key=lambda g: [rank[n][repr(g[names.index(n)])] for n in order])
 
+        def before_trial(self, study, trial) -> None:
+            # GridSampler gives trial n grid point n while n < grid size, and then a random
+            # free one: a failed trial and its retry use up two trial numbers for one point, so
+            # every point after it would move up and the skipped ones run last. Take the first
+            # free point instead (a queued retry keeps its own, as in GridSampler).
+            from optuna.trial import TrialState
+
+            if "grid_id" in trial.system_attrs or "fixed_params" in trial.system_attrs:
+                return
+            trials = study._storage.get_all_trials(study._study_id, deepcopy=False)
+            held = {t.system_attrs["grid_id"]: t.state for t in trials if "grid_id" in t.system_attrs
+                    and t.number != trial.number and (t.state.is_finished() or t.state in (TrialState.RUNNING,
+                                                                                           TrialState.WAITING))}
+            grids = range(len(self._all_grids))
+            free = [g for g in grids if g not in held]
+            # All started: as GridSampler, one not finished yet (the study then stops), else any.
+            free = free or [g for g in grids if not held[g].is_finished()] or list(grids)
+            study._storage.set_trial_system_attr(trial._trial_id, "search_space", self._search_space)
+            study._storage.set_trial_system_attr(trial._trial_id, "grid_id", free[0])
+
     return OrderedGridSampler(space)
 
 

@@ -191,6 +191,31 @@ def test_grid_points_come_arch_by_arch_in_the_order_given(tmp_path):
     assert seen == [(a, s, g) for a in space["arch"] for s in space["seed"] for g in space["gamma"]]
 
 
+def test_grid_order_holds_after_a_failed_trial_and_its_retry():
+    """A failure and its retry use two trial numbers for one point; the order must not shift
+    (Optuna's GridSampler maps trial n to point n, and would run the points it skipped last)."""
+    import optuna
+    from optuna.storages import RetryFailedTrialCallback
+
+    space = {"arch": ["Cs32h1", "Cs32h8", "Cs256s128h1"], "seed": [0, 1]}
+    study = optuna.create_study(sampler=st.ordered_grid_sampler(space))
+    seen, retry = [], RetryFailedTrialCallback(max_retry=1)
+
+    def objective(trial):
+        seen.append((trial.suggest_categorical("arch", space["arch"]), trial.suggest_categorical("seed", space["seed"])))
+        if len(seen) == 2:
+            raise RuntimeError("killed")  # the second point fails once
+        return 0.0
+
+    def requeue(study, trial):
+        if trial.state.name == "FAIL":
+            retry(study, trial)
+
+    study.optimize(objective, n_trials=7, callbacks=[requeue], catch=(RuntimeError,))
+    grid = [(a, s) for a in space["arch"] for s in space["seed"]]
+    assert seen == [grid[0], grid[1], grid[1], *grid[2:]]
+
+
 def _run(arch, seed, finals, evals):
     return {"params": {"arch": arch, "seed": seed}, "finals": finals, "aucs": [f / 2 for f in finals],
             "curve": {"eval_steps": [1, 2], "eval_mean": evals, "train_steps": [1, 2], "train_return_ema99": evals},
