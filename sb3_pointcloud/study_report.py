@@ -218,7 +218,7 @@ def build_report(config: dict, runs: dict[str, list[dict]], baselines: dict[str,
             "train_minutes_per_run": round(float(np.mean([r.get("train_seconds", np.nan) for r in rs])) / 60, 1),
             "train_cpu_minutes_per_run": _mean_minutes([r.get("train_cpu_seconds") for r in rs]),
         }
-    pool = {**{a: rs for a, rs in runs.items()}}
+    pool = runs
     claims = []
     for c in CLAIMS:
         tests = []

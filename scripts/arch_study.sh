@@ -6,8 +6,8 @@
 # (machines) can share it with --storage postgresql://... .
 #   nohup nice bash scripts/arch_study.sh > logs/arch_study.log 2>&1 &
 # One torch thread by default (THREADS=2 on an idle machine): with two threads and any other
-# job on a 2-core machine, every parallel op waits for the descheduled thread (measured: a
-# Cs256s128h1 run at 0.43 updates/s beside one evaluation process, against 3.9 alone).
+# job on a 2-core machine, every parallel op waits for the descheduled thread (see
+# docs/results.md, "The architecture study at CPU scale": threads).
 #   python -m sb3_pointcloud study-report --study-dir results/arch_study
 set -euo pipefail
 cd "$(dirname "$0")/.."
