@@ -20,16 +20,4 @@ for agent in "${AGENTS[@]}"; do
     $PY -m sb3_pointcloud evaluate --agents "$agent" --env "SearchCoverage-$SCENE-v0" \
         --episodes 100 --steps 100 --seed 0 --out "$OUT/$agent" --no-progress
 done
-$PY - "$OUT" <<'PYEOF'
-import glob, json, os, sys
-rows = []
-for path in sorted(glob.glob(os.path.join(sys.argv[1], "*", "summary.json"))):
-    s = json.load(open(path))
-    for name, a in s["agents"].items():
-        rows.append((a["final_points"]["mean"], name, a, s["meta"]))
-print(f"| agent ({os.path.basename(sys.argv[1])}) | \\|T\\|+\\|F\\| at step 100 | IQM | area under the curve | first target at step |")
-print("|---|---|---|---|---|")
-for _, name, a, meta in sorted(rows, key=lambda r: -r[0]):
-    fp, auc, ft = a["final_points"], a["auc"], a["time_to_first_target"]
-    print(f"| {name} | {fp['mean']:.1f} ± {fp['ci95']:.1f} | {fp['iqm']:.1f} | {auc['mean']:.1f} ± {auc['ci95']:.1f} | {ft['mean'] if ft['mean'] is None else round(ft['mean'], 1)} |")
-PYEOF
+$PY scripts/scene_table.py "$OUT"
