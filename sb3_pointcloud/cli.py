@@ -70,10 +70,22 @@ def check_out_file(flag: str, path: str) -> None:
     check_out_dir(flag, os.path.dirname(os.path.abspath(path)))
 
 
+def agent_env_kwargs(spec: str, env_kwargs: dict, steps: int | None) -> dict:
+    """``env_kwargs`` plus, for a model file, the memory options it was trained with (trail, time
+    feature), unless ``env_kwargs`` says otherwise: a saved model plays without repeating them."""
+    from .evaluation import model_env_options
+
+    kwargs = dict(env_kwargs)
+    if spec.endswith(".zip") and os.path.exists(spec):
+        for key, value in model_env_options(spec, steps).items():
+            kwargs.setdefault(key, value)
+    return kwargs
+
+
 def cmd_evaluate(args) -> int:
     from tqdm.auto import tqdm
 
-    from .evaluation import EpsilonGreedy, LoopBreaker, agent_labels, load_agent, model_env_options, run_agent, write_results
+    from .evaluation import EpsilonGreedy, LoopBreaker, agent_labels, load_agent, run_agent, write_results
 
     if not 0.0 <= args.epsilon <= 1.0:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
@@ -86,12 +98,7 @@ def cmd_evaluate(args) -> int:
     runs = {}
     with tqdm(total=len(args.agents) * args.episodes * args.steps, unit="step", disable=args.no_progress) as bar:
         for spec, label in zip(args.agents, labels):
-            kwargs = dict(env_kwargs)
-            if spec.endswith(".zip") and os.path.exists(spec):
-                # The memory options the model was trained with, unless --env-kwargs says otherwise.
-                for key, value in model_env_options(spec, args.steps).items():
-                    kwargs.setdefault(key, value)
-            env = make_env(args.env, kwargs, args.steps)
+            env = make_env(args.env, agent_env_kwargs(spec, env_kwargs, args.steps), args.steps)
             try:
                 agent = load_agent(spec, env, seed=args.seed)
             except ValueError as err:
@@ -133,8 +140,12 @@ def cmd_record_episode(args) -> int:
     from .plots import plot_episode, write_gif, write_ply
 
     check_out_dir("--out", args.out)
-    env = make_env(args.env, {**parse_kwargs(args.env_kwargs), "render_mode": "rgb_array"}, args.steps)
-    agent = load_agent(args.agent, env, seed=args.seed)
+    kwargs = agent_env_kwargs(args.agent, parse_kwargs(args.env_kwargs), args.steps)
+    env = make_env(args.env, {**kwargs, "render_mode": "rgb_array"}, args.steps)
+    try:
+        agent = load_agent(args.agent, env, seed=args.seed)
+    except ValueError as err:
+        raise SystemExit(f"--agent {args.agent!r}: {err}") from None
     obs, info = env.reset(seed=args.seed)
     if hasattr(agent, "reset"):
         agent.reset()
@@ -191,12 +202,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_plot_training)
 
     r = sub.add_parser("record-episode", help="trajectory.png, episode.gif and cloud.ply of one episode")
-    r.add_argument("--agent", default="greedy")
+    r.add_argument("--agent", default="greedy",
+                   help="a baseline (greedy random frontier lawnmower lookahead-K) or a model .zip; a model "
+                        "plays masked and deterministic, with the memory options it was trained with")
     r.add_argument("--env", default="SearchCoverage-v0")
-    r.add_argument("--env-kwargs", nargs="*", default=[])
-    r.add_argument("--steps", type=int, default=100)
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--out", default="results/episode")
+    r.add_argument("--env-kwargs", nargs="*", default=[], help="key:value pairs, as in the zoo")
+    r.add_argument("--steps", type=int, default=100, help="episode length")
+    r.add_argument("--seed", type=int, default=0, help="the layout: reset(seed=SEED), as the protocol's episode SEED")
+    r.add_argument("--out", default="results/episode", help="folder for trajectory.png, episode.gif, cloud.ply")
     r.set_defaults(func=cmd_record_episode)
 
     from . import study, study_report

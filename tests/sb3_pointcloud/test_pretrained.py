@@ -51,3 +51,15 @@ def test_zoo_enjoy_runs_the_shipped_agent_masked(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     lengths = [int(line.split()[-1]) for line in out.stdout.splitlines() if line.startswith("Episode Length")]
     assert lengths and all(n == 100 for n in lengths), out.stdout[-2000:]  # masked: no wall ends an episode
+
+
+def test_record_episode_reads_the_models_memory_options(tmp_path):
+    """record-episode builds the env the model was trained for (trail, time feature), as evaluate
+    does; before, a memory model needed them repeated in --env-kwargs or failed on its shape."""
+    from sb3_pointcloud.cli import main
+    from sb3_pointcloud.evaluation import model_env_options
+
+    assert model_env_options(MODEL, 6) != {}  # the shipped agent has the memory channels
+    out = tmp_path / "ep"
+    assert main(["record-episode", "--agent", MODEL, "--steps", "6", "--out", str(out)]) == 0
+    assert (out / "trajectory.png").stat().st_size > 0 and (out / "episode.gif").stat().st_size > 0
