@@ -11,6 +11,7 @@ PY=${PY:-.venv/bin/python}
 SCENE=${1:?usage: scene_agent.sh SCENE [SEED] (SCENE: MultiRoom, Clutter, ...)}
 SEED=${2:-0}
 STEPS=${STEPS:-80000}
+EPISODES=${EPISODES:-100}  # the protocol: 100 (fewer only for a smoke test)
 THREADS=${THREADS:-1}
 ENV_ID=SearchCoverage-$SCENE-v0
 run=logs/scene_agents/$SCENE/seed$SEED
@@ -25,5 +26,5 @@ out=results/baselines_$SCENE/rainbow_seed$SEED
 label=logs/scene_agents/${SCENE}_rainbow_seed$SEED.zip  # a short, distinct agent label
 cp "$dir/$ENV_ID.zip" "$label"
 OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud evaluate --agents "$label" --env "$ENV_ID" \
-    --episodes 100 --steps 100 --seed 0 --out "$out" --no-progress
+    --episodes "$EPISODES" --steps 100 --seed 0 --out "$out" --no-progress
 $PY scripts/scene_table.py "results/baselines_$SCENE"
