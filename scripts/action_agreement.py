@@ -37,8 +37,7 @@ def main() -> None:
     for path in sorted(glob.glob(pattern)):
         with open(path) as f:
             result = json.load(f)
-        arch = os.path.basename(os.path.dirname(path)).split(",")[0].split("=", 1)[1]
-        paths[arch] = os.path.join(args.study_dir, result["model"])  # relative to the study's folder
+        paths[result["params"]["arch"]] = os.path.join(args.study_dir, result["model"])  # relative to the study dir
     if not paths:
         raise SystemExit(f"no finished runs for seed {args.seed} under {args.study_dir!r}")
     lead = args.lead or next(iter(paths))
