@@ -32,6 +32,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from envs.contract import ACTION_MASK_KEY, ObsLayout
 
 _Q = 32767.0
+GAIN_LABELS = (None, "reward", "peek")
 
 
 @dataclass
@@ -42,6 +43,8 @@ class Samples:
     :param weights: (B, 1) importance weights, all ones without PER
     :param indices: (B,) flat slots of the main ring, -1 for side-store samples
     :param next_action_masks: (B, A) bool, the legal actions at ``next_observations``
+    :param gains: (B, A) the one-step reward of each action at ``observations``, NaN where no
+        label is known (only with the buffer's ``gain_labels``)
     """
 
     observations: th.Tensor
@@ -53,6 +56,7 @@ class Samples:
     weights: th.Tensor | None = None
     indices: np.ndarray | None = None
     next_action_masks: th.Tensor | None = None
+    gains: th.Tensor | None = None
 
 
 # ----------------------------------------------------------------------------- observations
@@ -326,6 +330,10 @@ class PointCloudReplayBuffer(ReplayBuffer):
     :param side_fraction: expected share of side-store samples per batch; None (default):
         proportional to the counts, Binomial(B, n_side / (n_side + n_main)). Rainbow sets 0
         (see :mod:`sb3_pointcloud.algorithms.rainbow`)
+    :param gain_labels: labels for an auxiliary gain head, sampled as ``Samples.gains``: None
+        (default, no labels); ``"reward"``: the reward of the action taken (every transition has
+        it; the other actions are NaN); ``"peek"``: the one-step reward of every action, staged by
+        the algorithm with :meth:`stage_gains` before each ``add`` (simulator-only labels)
     """
 
     def __init__(
@@ -347,6 +355,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
         compress: bool | str = "auto",
         side_store_size: int | None = None,
         side_fraction: float | None = None,
+        gain_labels: str | None = None,
     ) -> None:
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         if optimize_memory_usage:
@@ -357,7 +366,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
             raise ValueError(f"n_steps must be >= 1, got {n_steps}")
         if side_fraction is not None and not 0.0 <= side_fraction <= 1.0:
             raise ValueError(f"side_fraction must be None or lie in [0, 1], got {side_fraction}")
-        self.side_fraction = side_fraction
+        if gain_labels not in GAIN_LABELS:
+            raise ValueError(f"gain_labels must be one of {GAIN_LABELS}, got {gain_labels!r}")
+        self.side_fraction, self.gain_labels = side_fraction, gain_labels
         self.buffer_size = max(buffer_size // n_envs, 1)
         self.optimize_memory_usage = False
         self.handle_timeout_termination = handle_timeout_termination
@@ -381,6 +392,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
             if prioritized else None
         side = side_store_size if side_store_size is not None else max(self.buffer_size // 4, 1)
         self.side = SideStore(side, observation_space, compress)
+        # "peek" labels: (T, n_envs, A), NaN until staged; the next add() takes the staged row.
+        self.gains = np.full((*lead, self.n_actions), np.nan, dtype=np.float32) if gain_labels == "peek" else None
+        self._staged_gains: np.ndarray | None = None
 
     @property
     def beta(self) -> float | None:
@@ -408,12 +422,23 @@ class PointCloudReplayBuffer(ReplayBuffer):
             if ACTION_MASK_KEY in info:
                 masks[i] = np.asarray(info[ACTION_MASK_KEY]).reshape(self.n_actions) > 0
         self.next_masks[self.pos] = np.packbits(masks, axis=-1)
+        if self.gains is not None:
+            staged = self._staged_gains
+            self.gains[self.pos] = np.nan if staged is None else staged
+            self._staged_gains = None
         if self.per is not None:
             self.per.add(self.pos * self.n_envs + np.arange(self.n_envs))
         self.pos += 1
         if self.pos == self.buffer_size:
             self.full = True
             self.pos = 0
+
+    def stage_gains(self, gains: np.ndarray) -> None:
+        """The one-step reward of every action (n_envs, A) at the observation of the next ``add``."""
+        gains = np.asarray(gains, dtype=np.float32)
+        if gains.shape != (self.n_envs, self.n_actions):
+            raise ValueError(f"gains must have shape ({self.n_envs}, {self.n_actions}), got {gains.shape}")
+        self._staged_gains = gains
 
     def add_illegal(self, obs: np.ndarray, action: int, reward: float) -> None:
         """Store (obs, illegal action, reward, next_obs = obs, done = 1) in the side store."""
@@ -453,12 +478,14 @@ class PointCloudReplayBuffer(ReplayBuffer):
         cat = {k: _cat([p[k] for p in parts]) for k in parts[0]}
         t = self._torch
         column = ("actions", "dones", "rewards", "discounts", "weights")
+        gains = {"gains": t(cat["gains"])} if "gains" in cat else {}
         return Samples(
             observations=t(cat["observations"]),
             next_observations=t(cat["next_observations"]),
             next_action_masks=th.as_tensor(cat["next_action_masks"], device=self.device),
             indices=np.concatenate([slots, np.full(k_side, -1, dtype=np.int64)]),
             **{k: t(cat[k][:, None]) for k in column},
+            **gains,
         )
 
     def _draw(self, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -482,7 +509,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
                        next_observations=t(s["next_observations"]), dones=t(s["dones"][:, None]),
                        rewards=t(s["rewards"][:, None]), discounts=t(s["discounts"][:, None]),
                        weights=t(s["weights"][:, None]),
-                       next_action_masks=th.as_tensor(s["next_action_masks"], device=self.device))
+                       next_action_masks=th.as_tensor(s["next_action_masks"], device=self.device),
+                       gains=t(s["gains"]) if "gains" in s else None)
 
     def _main_samples(self, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None,
                       weights: np.ndarray) -> dict[str, np.ndarray]:
@@ -491,7 +519,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
             self.rewards, self.dones, self.timeouts, rows, envs, (self.pos - 1) % self.buffer_size, self.n_steps,
             self.gamma, reward_fn=None if env is None else (lambda r: self._normalize_reward(r, env)))
         masks = np.unpackbits(self.next_masks[end, envs], axis=-1, count=self.n_actions).astype(bool)
-        return {
+        out = {
             "observations": self._normalize_obs(self.observations.take((rows, envs)), env),
             "actions": self.actions[rows, envs],
             "next_observations": self._normalize_obs(self.next_observations.take((end, envs)), env),
@@ -501,6 +529,13 @@ class PointCloudReplayBuffer(ReplayBuffer):
             "weights": weights,
             "next_action_masks": masks,
         }
+        if self.gain_labels == "peek":
+            out["gains"] = self.gains[rows, envs]
+        elif self.gain_labels == "reward":
+            actions = out["actions"]
+            out["gains"] = np.full((len(rows), self.n_actions), np.nan, dtype=np.float32)
+            out["gains"][np.arange(len(rows)), actions] = self.rewards[rows, envs]
+        return out
 
     def _side_samples(self, idx: np.ndarray, env: VecNormalize | None) -> dict[str, np.ndarray]:
         obs = self._normalize_obs(self.side.obs.take(idx), env)
@@ -514,4 +549,5 @@ class PointCloudReplayBuffer(ReplayBuffer):
             "discounts": np.full(k, self.gamma, np.float32),
             "weights": np.ones(k, np.float32),
             "next_action_masks": np.ones((k, self.n_actions), dtype=bool),  # terminal: never used
+            **({"gains": np.full((k, self.n_actions), np.nan, np.float32)} if self.gain_labels else {}),
         }

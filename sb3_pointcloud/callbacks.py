@@ -15,6 +15,7 @@ MaskedEvalCallback / MaskedTrialEvalCallback: the zoo's evaluation callbacks, wi
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import time
@@ -112,13 +113,35 @@ class MaskedEvalCallback(MaskableEvalCallback):
     deployed. This callback masks whenever the model is one of ours and the eval env exposes
     ``action_masks()``; otherwise it evaluates exactly as SB3's ``EvalCallback``.
     ``zoo_patches.patched_zoo()`` puts it (and :class:`MaskedTrialEvalCallback`) in the zoo's place.
+
+    Each evaluation also records the training process's CPU time so far (user + system, all
+    threads: ``time.process_time``) as ``time/cpu_seconds``, and, with a ``log_path``, in
+    ``evaluations_cpu.json`` beside ``evaluations.npz``: the curve of score against CPU time.
     """
 
     def _on_step(self) -> bool:
         from .algorithms.masked import MaskedMixin
 
         self.use_masking = isinstance(self.model, MaskedMixin) and is_masking_supported(self.eval_env)
-        return super()._on_step()
+        evaluated = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+        go_on = super()._on_step()
+        if evaluated:
+            self._record_cpu()
+        return go_on
+
+    def _record_cpu(self) -> None:
+        cpu = time.process_time()
+        self.logger.record("time/cpu_seconds", cpu)
+        if self.log_path is None:
+            return
+        self._cpu_rows = [*getattr(self, "_cpu_rows", []),
+                          {"timesteps": int(self.num_timesteps), "cpu_seconds": round(cpu, 2),
+                           "mean_reward": float(self.last_mean_reward)}]
+        path = f"{self.log_path}_cpu.json"
+        tmp = f"{path}.tmp"
+        with open(tmp, "w") as f:
+            json.dump(self._cpu_rows, f, indent=1)
+        os.replace(tmp, path)
 
 
 class MaskedTrialEvalCallback(TrialEvalCallback, MaskedEvalCallback):

@@ -124,12 +124,20 @@ class DuelingQuantileNetwork(QuantileNetwork):
 
 
 class C51Network(QNetwork):
-    """A categorical dueling network: ``logits`` (B, A, Z); forward gives the expected Q (B, A)."""
+    """A categorical dueling network: ``logits`` (B, A, Z); forward gives the expected Q (B, A).
+
+    With ``aux_gain=True`` it also has a gain head on the same features: ``logits_and_gains``
+    gives the logits and (B, A) predictions of log(1 + the reward each action would bring),
+    trained as an auxiliary loss (Rainbow's ``aux_gain_coef``); acting never reads it.
+    """
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
-                 spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
+                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.dueling = dueling
+        if not isinstance(aux_gain, bool):
+            raise ValueError(f"aux_gain must be True or False, got {aux_gain!r}")
+        self.aux_gain = aux_gain
         if n_atoms < 2:
             raise ValueError(f"n_atoms must be >= 2, got {n_atoms}")
         if not v_max > v_min:
@@ -138,9 +146,18 @@ class C51Network(QNetwork):
         self.q_net = DuelingHead(self.features_dim, _check_discrete(self.action_space), n_atoms, self.net_arch,
                                  self.activation_fn, spectral_norm, dueling)
         self.register_buffer("support", th.linspace(self.v_min, self.v_max, n_atoms))  # (Z,)
+        self.gain_head = _stream(self.features_dim, self.net_arch, _check_discrete(self.action_space),
+                                 self.activation_fn, spectral=False) if aux_gain else None
 
     def logits(self, obs: th.Tensor) -> th.Tensor:
         return self.q_net(self.extract_features(obs, self.features_extractor))  # (B, A, Z)
+
+    def logits_and_gains(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The logits (B, A, Z) and the gain head's (B, A), from one pass of the extractor."""
+        if self.gain_head is None:
+            raise ValueError("this network has no gain head: build it with aux_gain=True")
+        features = self.extract_features(obs, self.features_extractor)
+        return self.q_net(features), self.gain_head(features)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         probs = self.logits(obs).softmax(dim=-1)  # (B, A, Z)
@@ -148,7 +165,8 @@ class C51Network(QNetwork):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
-                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling}
+                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
+                "aux_gain": self.aux_gain}
 
 
 class NeighbourPolicyMixin:
@@ -214,19 +232,20 @@ class C51Policy(NeighbourPolicyMixin, DQNPolicy):
     """Categorical (C51) dueling policy; support [v_min, v_max] (paper: 0, 415) with n_atoms atoms."""
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
-                 spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
+                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, **kwargs) -> None:
         self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, v_min, v_max, spectral_norm
-        self.dueling = dueling
+        self.dueling, self.aux_gain = dueling, aux_gain
         super().__init__(*args, **_defaults(kwargs))
 
     def make_q_net(self) -> C51Network:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
         return C51Network(**net_args, n_atoms=self.n_atoms, v_min=self.v_min, v_max=self.v_max,
-                          spectral_norm=self.spectral_norm, dueling=self.dueling).to(self.device)
+                          spectral_norm=self.spectral_norm, dueling=self.dueling, aux_gain=self.aux_gain).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
-                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling}
+                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
+                "aux_gain": self.aux_gain}
 
 
 class _GenericC51(C51Policy):

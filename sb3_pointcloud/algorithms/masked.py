@@ -183,19 +183,27 @@ class WeightedTrainMixin:
     """A ``train()`` that weights each sample's loss (PER) and feeds priorities back.
 
     Subclasses give ``_per_sample_loss(data) -> (B,)``. With uniform replay the weights are 1
-    and this is the plain mean.
+    and this is the plain mean. A subclass with an auxiliary loss overrides ``_losses(data) ->
+    ((B,) TD loss, dict of scalar extra losses)``: the extras are added unweighted and logged as
+    ``train/<name>``; only the TD loss sets the priorities.
     """
+
+    def _losses(self, data) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        return self._per_sample_loss(data), {}
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         self.replay_buffer.set_progress(1.0 - self._current_progress_remaining)
-        losses = []
+        losses, extra_logs = [], {}
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            per_sample = self._per_sample_loss(data)  # (B,)
+            per_sample, extras = self._losses(data)  # (B,), {name: scalar}
             loss = (data.weights.view(-1) * per_sample).mean()
             losses.append(float(loss.detach()))
+            for name, extra in extras.items():
+                loss = loss + extra
+                extra_logs.setdefault(name, []).append(float(extra.detach()))
             self.policy.optimizer.zero_grad()
             loss.backward()
             if self.max_grad_norm is not None:
@@ -205,6 +213,8 @@ class WeightedTrainMixin:
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", float(np.mean(losses)))
+        for name, values in extra_logs.items():
+            self.logger.record(f"train/{name}", float(np.mean(values)))
         if self.replay_buffer.prioritized:
             self.logger.record("train/per_beta", self.replay_buffer.beta)
         self._log_masked()

@@ -13,12 +13,25 @@ mix them in). Their targets are a point mass at the collision reward, and under 
 cross-entropy a few per batch outweigh the rest: on the tiny test config the policy collapsed
 to turning in place (the figures: docs/results.md, "Rainbow and the side store"). The masks
 keep collisions out at run time, so nothing has to be learnt about them for the masked policy.
+
+Two switches reach past plain TD, both off by default:
+
+- ``aux_gain_coef`` > 0 adds a gain head to the policy (``aux_gain=True``) and the loss
+  ``aux_gain_coef * mean (head(s)_a - log(1 + g_a))^2`` over the labelled actions, from the
+  same features as the Q head. ``aux_gain_labels="peek"``: g_a is the env's ``peek(a)`` for
+  all six actions, asked at every rollout step (simulator-only labels, training only; 0 for
+  an illegal action); ``"reward"``: the reward of the action taken, which every transition has.
+  The deployed policy acts on Q alone and sees only its observation either way.
+- Time limits as terminals: ``replay_buffer_kwargs={"handle_timeout_termination": False}``.
+  Right when the time left is in the observation (``time_feature=True``), as Pardo et al.
+  2018 show; without it, keep the default (bootstrap at a timeout).
 """
 
 from __future__ import annotations
 
 from typing import Any, ClassVar
 
+import numpy as np
 import torch as th
 from stable_baselines3 import DQN
 
@@ -71,9 +84,18 @@ class Rainbow(MaskedAlgorithm, DQN):
                  target_update_interval: int = 8_000, exploration_initial_eps: float = 1.0,
                  exploration_final_eps: float = 0.0, max_grad_norm: float = 10.0, n_steps: int = 3,
                  prioritized: bool = True, double_q: bool = True, policy_kwargs: dict | None = None,
-                 **kwargs) -> None:
+                 aux_gain_coef: float = 0.0, aux_gain_labels: str = "peek", **kwargs) -> None:
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("optimizer_kwargs", {"eps": 1.5e-4})
+        if isinstance(aux_gain_coef, bool) or not isinstance(aux_gain_coef, (int, float)) \
+                or not np.isfinite(aux_gain_coef) or aux_gain_coef < 0:
+            raise ValueError(f"aux_gain_coef must be a finite number >= 0, got {aux_gain_coef!r}")
+        if aux_gain_labels not in ("peek", "reward"):
+            raise ValueError(f"aux_gain_labels must be 'peek' or 'reward', got {aux_gain_labels!r}")
+        self.aux_gain_coef, self.aux_gain_labels = float(aux_gain_coef), aux_gain_labels
+        if self.aux_gain_coef > 0:
+            policy_kwargs["aux_gain"] = True
+            kwargs["replay_buffer_kwargs"] = {**(kwargs.get("replay_buffer_kwargs") or {}), "gain_labels": aux_gain_labels}
         super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
                          learning_starts=learning_starts, batch_size=batch_size, gamma=gamma, train_freq=train_freq,
                          target_update_interval=target_update_interval,
@@ -89,7 +111,37 @@ class Rainbow(MaskedAlgorithm, DQN):
     def _q_values(self, obs: th.Tensor) -> th.Tensor:
         return self.policy.q_net(obs)
 
+    def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1):
+        if self.aux_gain_coef > 0 and self.aux_gain_labels == "peek":
+            self.replay_buffer.stage_gains(self._peek_gains())
+        return super()._sample_action(learning_starts, action_noise, n_envs)
+
+    def _peek_gains(self) -> np.ndarray:
+        """(n_envs, A): the reward each action would bring now (the env's ``peek``), 0 where illegal."""
+        if not self.env.has_attr("peek"):
+            raise TypeError("aux_gain_labels='peek' needs an env with peek(action) (SearchCoverageEnv); "
+                            "use aux_gain_labels='reward' for others")
+        gains = np.stack([self.env.env_method("peek", a) for a in range(int(self.action_space.n))], axis=1)
+        return np.where(self._env_masks(), gains, 0.0).astype(np.float32)
+
+    def _losses(self, data) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        if self.aux_gain_coef <= 0 or data.gains is None:
+            return self._per_sample_loss(data), {}
+        # The target first: its training-mode forward of the online net steps spectral norm's
+        # power iteration in place, which must come before the forward that backpropagates.
+        target_probs = self._target_probs(data)
+        logits, pred = self.q_net.logits_and_gains(data.observations)  # (B, A, Z), (B, A)
+        known = ~th.isnan(data.gains)
+        target = th.log1p(data.gains.nan_to_num(0.0).clamp(min=0.0))
+        aux = (((pred.float() - target) ** 2) * known).sum() / known.sum().clamp(min=1)
+        return self._cross_entropy(target_probs, logits, data), {"aux_gain_loss": self.aux_gain_coef * aux}
+
     def _per_sample_loss(self, data) -> th.Tensor:
+        target_probs = self._target_probs(data)
+        return self._cross_entropy(target_probs, self.q_net.logits(data.observations), data)
+
+    def _target_probs(self, data) -> th.Tensor:
+        """The projected target distribution (B, Z) of the taken actions."""
         b = data.actions.shape[0]
         support = self.q_net.support
         with th.no_grad(), self._shared_neighbours():
@@ -99,8 +151,13 @@ class Rainbow(MaskedAlgorithm, DQN):
             else:
                 next_q = (next_probs * support).sum(-1)
             next_a = self._legal_next(next_q, data).argmax(dim=1)  # (B,) expected Q masked, not logits
-            m = categorical_projection(next_probs[th.arange(b, device=next_a.device), next_a], data.rewards, data.dones,
-                                       data.discounts, support)  # (B, Z)
-        logits = self.q_net.logits(data.observations).float()  # (B, A, Z)
+            return categorical_projection(next_probs[th.arange(b, device=next_a.device), next_a], data.rewards,
+                                          data.dones, data.discounts, support)  # (B, Z)
+
+    @staticmethod
+    def _cross_entropy(target_probs: th.Tensor, logits: th.Tensor, data) -> th.Tensor:
+        """(B,) cross-entropy of the taken actions' predicted distributions, also the PER priority."""
+        logits = logits.float()  # (B, A, Z)
+        b = logits.shape[0]
         log_p = logits[th.arange(b, device=logits.device), data.actions.view(-1).long()].log_softmax(-1)  # (B, Z)
-        return -(m * log_p).sum(-1)  # (B,) cross-entropy, also the PER priority
+        return -(target_probs * log_p).sum(-1)

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Issue 23's ablation: the shipped Rainbow config (zoo_configs/rainbow.yml) with one switch set per
+# variant, -n STEPS per seed, one thread each, then plain play (masked, deterministic) on layouts
+# 1000-1029 (not the protocol's 0-99). Resumable: a finished (variant, seed) is skipped, a killed
+# one resumes from its checkpoint. CPU time (user + system, /usr/bin/time) lands in cpu.txt, one
+# line per process, beside the evaluation (results/cloud_ablation/<variant>/seed<S>/).
+#   STEPS=40000 bash scripts/cloud_ablation.sh base 0     # variants: see VARIANTS below
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+STEPS=${STEPS:-40000}
+variant=$1; seed=$2
+RB="alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0"
+case "$variant" in
+    base) params=() ;;                                                     # plain TD, the default
+    term) params=("replay_buffer_kwargs:dict($RB, handle_timeout_termination=False)") ;;
+    peek) params=(aux_gain_coef:1.0 "aux_gain_labels:'peek'") ;;           # simulator-only labels
+    peek_term) params=(aux_gain_coef:1.0 "aux_gain_labels:'peek'"
+                       "replay_buffer_kwargs:dict($RB, handle_timeout_termination=False)") ;;
+    reward) params=(aux_gain_coef:1.0 "aux_gain_labels:'reward'") ;;       # labels every transition has
+    nstep10_peek) params=(n_steps:10 aux_gain_coef:1.0 "aux_gain_labels:'peek'") ;;
+    *) echo "unknown variant $variant" >&2; exit 2 ;;
+esac
+run=logs/cloud_ablation/$variant/seed$seed
+out=results/cloud_ablation/$variant/seed$seed
+zip=$run/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip
+mkdir -p "$out"
+if [ ! -f "$zip" ]; then
+    resume=()
+    ckpt=$run/rainbow/SearchCoverage-v0_1/checkpoint/model.zip
+    [ -f "$ckpt" ] && resume=(-i "$ckpt")
+    extra=()
+    [ ${#params[@]} -gt 0 ] && extra=(-params "${params[@]}")
+    OMP_NUM_THREADS=1 /usr/bin/time -a -o "$out/cpu.txt" -f '%U %S %e' \
+        $PY -m sb3_pointcloud train --algo rainbow --env SearchCoverage-v0 -n "$STEPS" -f "$run" \
+        --eval-freq 5000 --eval-episodes 5 --seed "$seed" --num-threads 1 "${resume[@]}" "${extra[@]}"
+fi
+cp "$run/rainbow/SearchCoverage-v0_1/evaluations_cpu.json" "$out/" 2>/dev/null || true
+if [ ! -f "$out/eval/summary.json" ]; then
+    cp "$zip" "$run.zip"  # a short, distinct agent label
+    OMP_NUM_THREADS=1 $PY -m sb3_pointcloud evaluate --agents "$run.zip" --seed 1000 --episodes 30 --steps 100 \
+        --out "$out/eval" --no-progress
+fi
