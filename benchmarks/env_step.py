@@ -17,8 +17,8 @@ import time
 import numpy as np
 from _report import emit
 
-from envs.config import FLOOR, OBSTACLE, TARGET, WALL
-from envs.search_coverage import SearchCoverageEnv
+from search_coverage_envs.config import FLOOR, OBSTACLE, TARGET, WALL
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 
 def _actions(env: SearchCoverageEnv, n: int, seed: int) -> list[tuple[int, list[int]]]:

@@ -27,11 +27,11 @@ from _report import emit
 sys.path.insert(0, os.path.dirname(__file__))
 from naive_pct import NaivePCT  # noqa: E402
 
-from envs.search_coverage import SearchCoverageEnv  # noqa: E402
 from sb3_pointcloud.algorithms import categorical_projection  # noqa: E402
 from sb3_pointcloud.arch import ArchSpec  # noqa: E402
 from sb3_pointcloud.extractor import CPU_PRESET, PointCloudExtractor  # noqa: E402
 from sb3_pointcloud.policies import DuelingHead  # noqa: E402
+from search_coverage_envs.search_coverage import SearchCoverageEnv  # noqa: E402
 
 B, N_ATOMS, V_MIN, V_MAX, GAMMA = 32, 51, 0.0, 415.0, 0.99
 

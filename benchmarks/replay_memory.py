@@ -12,8 +12,8 @@ import json
 
 from stable_baselines3.common.buffers import ReplayBuffer
 
-from envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud.buffers import PointCloudReplayBuffer
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 N = 2000
 

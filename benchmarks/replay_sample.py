@@ -16,8 +16,8 @@ import time
 import numpy as np
 from _report import emit
 
-from envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud.buffers import PointCloudReplayBuffer
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 
 def main() -> None:

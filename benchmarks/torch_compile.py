@@ -18,8 +18,8 @@ import torch as th
 sys.path.insert(0, os.path.dirname(__file__))
 import learner_update as lu  # noqa: E402
 
-from envs.search_coverage import SearchCoverageEnv  # noqa: E402
 from sb3_pointcloud.extractor import CPU_PRESET  # noqa: E402
+from search_coverage_envs.search_coverage import SearchCoverageEnv  # noqa: E402
 
 
 def main() -> None:

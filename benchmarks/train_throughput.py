@@ -31,7 +31,7 @@ import yaml
 from _report import emit
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-import envs  # noqa: F401
+import search_coverage_envs  # noqa: F401
 from sb3_pointcloud import CollisionFreeWrapper, Rainbow
 
 

@@ -24,7 +24,7 @@ def register_envs() -> None:
             continue
         register(
             id=env_id,
-            entry_point="envs.search_coverage:SearchCoverageEnv",
+            entry_point="search_coverage_envs.search_coverage:SearchCoverageEnv",
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs={"max_episode_steps": None, **kwargs},
         )
@@ -33,7 +33,7 @@ def register_envs() -> None:
 register_envs()
 
 
-def __getattr__(name):  # lazy, so `import envs` stays cheap
+def __getattr__(name):  # lazy, so `import search_coverage_envs` stays cheap
     if name == "SearchCoverageEnv":
         from .search_coverage import SearchCoverageEnv
 

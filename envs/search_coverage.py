@@ -65,7 +65,7 @@ class SearchCoverageEnv(gym.Env):
     actions are legal now; ``peek(a)`` says what reward ``a`` would give now.
 
     ## Observation Space
-    ``Box(-1, 1, (1 + max_points, C), float32)``, the layout of :class:`envs.contract.ObsLayout`.
+    ``Box(-1, 1, (1 + max_points, C), float32)``, the layout of :class:`search_coverage_envs.contract.ObsLayout`.
     The paper's observation has C = 11 channels:
     ``x, y, z, cos, sin, is_agent, is_wall, is_floor, is_target, is_obstacle, valid``.
 
@@ -116,7 +116,7 @@ class SearchCoverageEnv(gym.Env):
 
     ## Speed
     The static view of each grid pose (walls and floor never move) is cast once per process
-    and kept in ``envs.view.STATIC_VIEWS`` (one table per scene and sensor configuration, at
+    and kept in ``search_coverage_envs.view.STATIC_VIEWS`` (one table per scene and sensor configuration, at
     most 8 tables). Per step only the rays in the image rectangles of the objects are cast,
     and the static hits they hide are taken back out, so the result is exactly the full cast.
     With ``depth_noise`` or ``dropout`` every ray is cast every step.

@@ -25,7 +25,7 @@ from collections import deque
 
 import numpy as np
 
-from envs.contract import FLOOR, HEADING_STEPS, MOVES, OBSTACLE, TARGET, WALL, Action, ObsLayout, next_pose
+from search_coverage_envs.contract import FLOOR, HEADING_STEPS, MOVES, OBSTACLE, TARGET, WALL, Action, ObsLayout, next_pose
 
 ROTATE_CCW = Action.ROTATE_CCW
 
@@ -244,7 +244,7 @@ class Frontier(_Navigator):
 
 
 def floor_view(sensor) -> tuple[float, float]:
-    """(near, far) horizontal distances at which a sensor (an ``envs.config.SensorConfig``) sees
+    """(near, far) horizontal distances at which a sensor (an ``search_coverage_envs.config.SensorConfig``) sees
     the floor: the lower edge of its vertical field of view meets the floor at ``near``; the
     depth range ends at ``far`` (max_range, along the ray). Default sensor: about (4.06, 5.0).
     """

@@ -2,7 +2,7 @@
 
 - :class:`ObsStore`: the observations, plain or packed by :class:`ObsCodec` (int16
   coordinates and scalars, a uint8 class code per row: about a sixth of float32; the bytes are
-  in ``docs/results.md``). The codec reads the layout from :mod:`envs.contract`, so it follows
+  in ``docs/results.md``). The codec reads the layout from :mod:`search_coverage_envs.contract`, so it follows
   the env's optional channels.
 - :func:`n_step_returns`: n-step returns computed at sampling time, cut at a done, a timeout
   and the write head.
@@ -29,7 +29,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
-from envs.contract import ACTION_MASK_KEY, ObsLayout
+from search_coverage_envs.contract import ACTION_MASK_KEY, ObsLayout
 
 _Q = 32767.0
 GAIN_LABELS = (None, "reward", "peek")
@@ -61,7 +61,7 @@ class Samples:
 
 # ----------------------------------------------------------------------------- observations
 class ObsCodec:
-    """Packing of a point-cloud observation (N, C) of the :class:`envs.contract.ObsLayout`.
+    """Packing of a point-cloud observation (N, C) of the :class:`search_coverage_envs.contract.ObsLayout`.
 
     xyz and the continuous channels go to int16 (exact to 1/32767), the one-hot class and the
     validity to one uint8 code per row (0 = padding, 1 + the one-hot index otherwise).
@@ -73,7 +73,7 @@ class ObsCodec:
             self.layout = ObsLayout.from_shape(shape)
         except ValueError as err:
             raise ValueError(
-                f"compress=True needs the SearchCoverage layout (N, C) of envs.contract, got observation shape "
+                f"compress=True needs the SearchCoverage layout (N, C) of search_coverage_envs.contract, got observation shape "
                 f"{shape} ({err}); pass compress=False for other observations"
             ) from None
         self.rows, self.n_channels = shape
@@ -324,7 +324,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
     :param prioritized: use prioritized replay
     :param alpha: priority exponent; ``beta``, ``beta_final``: importance-weight exponent,
         annealed linearly with training progress
-    :param compress: pack observations (needs the SearchCoverage layout of envs.contract);
+    :param compress: pack observations (needs the SearchCoverage layout of search_coverage_envs.contract);
         ``"auto"`` (default): pack exactly the contract's point-cloud layouts, store others plain
     :param side_store_size: capacity of the illegal-transition store (default: buffer_size // 4)
     :param side_fraction: expected share of side-store samples per batch; None (default):

@@ -40,7 +40,7 @@ def parse_kwargs(items: list[str] | None) -> dict:
 def make_env(env_id: str, env_kwargs: dict, steps: int | None = None):
     import gymnasium as gym
 
-    import envs  # noqa: F401  (registers the ids)
+    import search_coverage_envs  # noqa: F401  (registers the ids)
 
     kwargs = dict(env_kwargs)
     if steps is not None:
@@ -242,7 +242,7 @@ def _option(argv: list[str], *names: str, default: str | None = None) -> str | N
 
 def run_zoo(command: str, argv: list[str]) -> int:
     """Delegate to rl_zoo3's own train / enjoy / record_video with our registrations."""
-    import envs  # noqa: F401  (registers the env ids in this process)
+    import search_coverage_envs  # noqa: F401  (registers the env ids in this process)
 
     from . import zoo
     from .zoo_patches import ZooPatchError, patched_zoo

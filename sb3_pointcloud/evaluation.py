@@ -283,7 +283,7 @@ def model_env_options(path: str, steps: int | None) -> dict:
     """
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    from envs.contract import ObsLayout
+    from search_coverage_envs.contract import ObsLayout
 
     data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
     space = data.get("observation_space")

@@ -19,7 +19,7 @@ import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from envs.contract import ObsLayout
+from search_coverage_envs.contract import ObsLayout
 
 from .arch import ArchSpec
 from .point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn

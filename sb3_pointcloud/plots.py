@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 
-from envs.contract import CLASSES, FLOOR, OBSTACLE, TARGET, TRAIL, WALL, ObsLayout
+from search_coverage_envs.contract import CLASSES, FLOOR, OBSTACLE, TARGET, TRAIL, WALL, ObsLayout
 
 # Colours by the contract's class id.
 _COLOURS = {WALL: "#5a78c8", FLOOR: "#7cc47c", TARGET: "#ff9600", OBSTACLE: "#a0702c", TRAIL: "#b040b0"}

@@ -18,9 +18,9 @@ import os
 import gymnasium as gym
 import torch as th
 
-import envs  # noqa: F401  (registers the ids)
-from envs.search_coverage import ACTION_NAMES
+import search_coverage_envs  # noqa: F401  (registers the ids)
 from sb3_pointcloud.evaluation import load_model, model_env_options
+from search_coverage_envs.search_coverage import ACTION_NAMES
 
 
 def main() -> None:

@@ -13,8 +13,8 @@ import json
 
 import numpy as np
 
-from envs.config import FLOOR, TARGET, WALL
-from envs.search_coverage import SearchCoverageEnv
+from search_coverage_envs.config import FLOOR, TARGET, WALL
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 
 def full_coverage(env: SearchCoverageEnv, seed: int) -> dict[str, int]:

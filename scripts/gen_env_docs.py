@@ -16,14 +16,14 @@ OUT = os.path.join(HERE, "..", "docs", "env.md")
 
 
 def render() -> str:
-    import envs
-    from envs.contract import ALL_LAYOUTS
-    from envs.search_coverage import SearchCoverageEnv
+    import search_coverage_envs
+    from search_coverage_envs.contract import ALL_LAYOUTS
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     doc = inspect.cleandoc(SearchCoverageEnv.__doc__).replace("## ", "### ")
     params = inspect.signature(SearchCoverageEnv.__init__).parameters
     rows = [f"| `{name}` | `{p.default!r}` |" for name, p in params.items() if name != "self"]
-    ids = [f"| `{env_id}` | `{kwargs}` |" for env_id, kwargs in envs.ENV_IDS.items()]
+    ids = [f"| `{env_id}` | `{kwargs}` |" for env_id, kwargs in search_coverage_envs.ENV_IDS.items()]
     layouts = [f"| {lay.trail} | {lay.time_feature} | {lay.n_channels} | `{' '.join(lay.channels)}` |"
                for lay in ALL_LAYOUTS]
     return "\n".join([
@@ -33,7 +33,7 @@ def render() -> str:
         "",
         "```python",
         "import gymnasium as gym",
-        "import envs  # registers the ids",
+        "import search_coverage_envs  # registers the ids",
         "",
         'env = gym.make("SearchCoverage-v0", max_episode_steps=100)',
         "obs, info = env.reset(seed=0)",
@@ -44,7 +44,7 @@ def render() -> str:
         "",
         doc,
         "",
-        "## Observation layouts (`envs.contract.ObsLayout`)",
+        "## Observation layouts (`search_coverage_envs.contract.ObsLayout`)",
         "",
         "| trail | time_feature | channels | names |",
         "|---|---|---|---|",

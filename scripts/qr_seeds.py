@@ -29,8 +29,8 @@ def main() -> None:
     import test_learning as tl
     from stable_baselines3.common.env_util import make_vec_env
 
-    from envs.search_coverage import SearchCoverageEnv
     from sb3_pointcloud import CollisionFreeWrapper, MaskedQRDQN
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     head = tl.CONFIGS[MaskedQRDQN][0]
     for seed in a.seeds:

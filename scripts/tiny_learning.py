@@ -23,8 +23,8 @@ import warnings
 import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 
-from envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN, MaskedQRDQN, Rainbow
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 KW = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 30}
 EX = {"arch": "Cs16h2", "k": 12, "embed_dim": 16, "block_dims": (32,), "attn_dim": 32}

@@ -6,17 +6,17 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import envs
-from envs.config import FLOOR, TARGET
-from envs.contract import BASE
-from envs.search_coverage import SearchCoverageEnv
+import search_coverage_envs
+from search_coverage_envs.config import FLOOR, TARGET
+from search_coverage_envs.contract import BASE
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 N_CHANNELS, VALID = BASE.n_channels, BASE.valid
 
 SMALL = {"sensor_resolution": (80, 48)}
 
 
-@pytest.mark.parametrize("env_id", list(envs.ENV_IDS))
+@pytest.mark.parametrize("env_id", list(search_coverage_envs.ENV_IDS))
 def test_check_env_every_registered_id(env_id):
     env = gym.make(env_id, **SMALL)
     gym_check_env(env.unwrapped, skip_render_check=False)
@@ -25,10 +25,10 @@ def test_check_env_every_registered_id(env_id):
 
 def test_registration_is_idempotent():
     n = len(gym.registry)
-    envs.register_envs()
+    search_coverage_envs.register_envs()
     import importlib
 
-    importlib.reload(envs)
+    importlib.reload(search_coverage_envs)
     assert len(gym.registry) == n
 
 
@@ -216,7 +216,7 @@ def test_gym_make_max_episode_steps_reaches_the_env():
 
 
 def test_static_view_cache_is_one_table_per_configuration_and_bounded():
-    from envs.view import STATIC_VIEWS, StaticViewCache
+    from search_coverage_envs.view import STATIC_VIEWS, StaticViewCache
 
     a = SearchCoverageEnv(sensor_resolution=(40, 24))
     b = SearchCoverageEnv(sensor_resolution=(40, 24))

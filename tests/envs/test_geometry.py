@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from conftest import import_open3d
 
-from envs.config import FLOOR, OBSTACLE, TARGET, WALL, MapConfig
-from envs.search_coverage import SearchCoverageEnv
-from envs.sensor import cast_static
-from envs.voxel_map import VoxelMap
+from search_coverage_envs.config import FLOOR, OBSTACLE, TARGET, WALL, MapConfig
+from search_coverage_envs.search_coverage import SearchCoverageEnv
+from search_coverage_envs.sensor import cast_static
+from search_coverage_envs.voxel_map import VoxelMap
 
 o3d = import_open3d()
 

@@ -6,9 +6,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import envs  # noqa: F401
-from envs.contract import ALL_LAYOUTS, TRAIL, ObsLayout, to_world
-from envs.search_coverage import SearchCoverageEnv
+import search_coverage_envs  # noqa: F401
+from search_coverage_envs.contract import ALL_LAYOUTS, TRAIL, ObsLayout, to_world
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 SMALL = {"sensor_resolution": (80, 48)}
 OPTIONS = [{"trail": lay.trail, "time_feature": lay.time_feature, "time_horizon": 30} for lay in ALL_LAYOUTS]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from envs.search_coverage import SearchCoverageEnv
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 SMALL = {"sensor_resolution": (80, 48)}
 

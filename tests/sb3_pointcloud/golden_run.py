@@ -20,7 +20,7 @@ import torch as th
 import yaml
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-import envs  # noqa: F401
+import search_coverage_envs  # noqa: F401
 from sb3_pointcloud import CollisionFreeWrapper, Rainbow
 
 STEPS, LEARNING_STARTS, SEED = 240, 80, 3

@@ -39,7 +39,7 @@ def test_good_action_masks_pass_in_each_form():
 @pytest.mark.parametrize("algo", ["MaskedDQN", "MaskedQRDQN", "Rainbow"])
 def test_predict_refuses_masks_that_allow_nothing(algo):
     import sb3_pointcloud
-    from envs.search_coverage import SearchCoverageEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     env = SearchCoverageEnv(sensor_resolution=(40, 24), max_points=192)
     extra = {"n_quantiles": 5} if algo == "MaskedQRDQN" else ({"n_atoms": 11} if algo == "Rainbow" else {})
@@ -59,7 +59,7 @@ def test_predict_refuses_masks_that_allow_nothing(algo):
     ("lookahead--1", r"in \[1, 4\]"), ("greedyy", "unknown baseline"),
 ])
 def test_bad_baselines_are_refused_at_once(name, message):
-    from envs.search_coverage import SearchCoverageEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     with pytest.raises(ValueError, match=message):
         make_baseline(name, SearchCoverageEnv(sensor_resolution=(8, 6)))
@@ -114,14 +114,14 @@ ENV_CASES = [
 
 @pytest.mark.parametrize("kwargs, message", ENV_CASES, ids=[str(k) for k, _ in ENV_CASES])
 def test_bad_env_arguments_name_the_argument(kwargs, message):
-    from envs.search_coverage import SearchCoverageEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     with pytest.raises(ValueError, match=re.escape(message)):
         SearchCoverageEnv(**{"sensor_resolution": (8, 6), **kwargs})
 
 
 def test_observations_stay_inside_their_box_for_random_valid_configurations():
-    from envs.search_coverage import SearchCoverageEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     rng = np.random.default_rng(0)
     for _ in range(12):
@@ -160,7 +160,7 @@ RESET_CASES = [
 
 @pytest.mark.parametrize("options, message", RESET_CASES, ids=[str(o) for o, _ in RESET_CASES])
 def test_bad_reset_options_name_the_option(options, message):
-    from envs.search_coverage import SearchCoverageEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     env = SearchCoverageEnv(sensor_resolution=(8, 6))
     with pytest.raises(ValueError, match=re.escape(message)):
@@ -198,7 +198,7 @@ def test_bad_extractor_settings_are_refused_at_construction(kwargs, message):
 @pytest.mark.parametrize("loader", ["MaskedDQN", "Rainbow"])
 def test_a_model_loaded_with_another_algorithms_class_is_refused(loader, tmp_path):
     import sb3_pointcloud
-    from envs.search_coverage import SearchCoverageEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     env = SearchCoverageEnv(sensor_resolution=(8, 6), max_points=192)
     ex = {"arch": "Cs16h2", "k": 8, "embed_dim": 8, "block_dims": (8,), "attn_dim": 8}
@@ -216,8 +216,8 @@ def test_a_model_loaded_with_another_algorithms_class_is_refused(loader, tmp_pat
 def test_a_masked_algorithm_on_an_env_without_masks_says_so():
     import gymnasium as gym
 
-    from envs.search_coverage import SearchCoverageEnv
     from sb3_pointcloud import MaskedDQN
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     class NoMasks(gym.Wrapper):  # hides the env's action_masks() from SB3's env_method
         def get_wrapper_attr(self, name):
@@ -250,7 +250,7 @@ def test_bad_zoo_arguments_fail_with_their_name(args, message, tmp_path):
     ({"sensor_fov": (True, 43.0)}, "sensor_fov"),
 ])
 def test_sensors_that_can_never_see_a_point_are_refused(kwargs, message):
-    from envs.search_coverage import SearchCoverageEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     with pytest.raises(ValueError, match=message):
         SearchCoverageEnv(**{"sensor_resolution": (8, 6), **kwargs})

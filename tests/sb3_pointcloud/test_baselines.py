@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud.baselines import GreedyOracle, Lookahead, make_baseline
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 KW = {"sensor_resolution": (80, 48), "max_episode_steps": 40}
 
@@ -95,7 +95,7 @@ def test_frontier_explores_multiroom_and_beats_random_legal():
     frontier must not wait there (it once stalled at 72.8 points while random legal got 153.6)."""
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    import search_coverage_envs  # noqa: F401
     from sb3_pointcloud.evaluation import run_agent
 
     env = gym.make("SearchCoverage-MultiRoom-v0", max_episode_steps=50)

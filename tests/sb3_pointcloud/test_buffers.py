@@ -6,9 +6,9 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import NStepReplayBuffer
 
-from envs.contract import ALL_LAYOUTS
-from envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud.buffers import ObsCodec, PointCloudReplayBuffer, SumTree, n_step_returns
+from search_coverage_envs.contract import ALL_LAYOUTS
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 SPACE = spaces.Box(-1, 1, (9, 11), np.float32)
 ACT = spaces.Discrete(6)

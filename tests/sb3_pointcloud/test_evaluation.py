@@ -69,7 +69,7 @@ def test_record_episode_writes_picture_gif_and_ply(tmp_path):
 def test_plot_training_reads_monitor_logs(tmp_path):
     from stable_baselines3.common.monitor import Monitor
 
-    from envs.search_coverage import SearchCoverageEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     for run in ("a", "b"):
         env = Monitor(SearchCoverageEnv(sensor_resolution=(40, 24), max_episode_steps=5), str(tmp_path / run / "0"))
@@ -199,7 +199,7 @@ def test_loop_breaker_hands_out_the_least_tried_legal_actions_at_a_repeated_obse
 def test_loop_breaker_gets_a_spinning_agent_out_of_its_cycle():
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    import search_coverage_envs  # noqa: F401
     from sb3_pointcloud.evaluation import LoopBreaker, run_agent
 
     env = gym.make("SearchCoverage-v0", sensor_resolution=(80, 48), max_episode_steps=40)

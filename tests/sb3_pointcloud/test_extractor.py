@@ -7,9 +7,9 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from envs.contract import ACTION_NAMES, scale
-from envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud import PAPER_ARCHS, PointCloudExtractor
+from search_coverage_envs.contract import ACTION_NAMES, scale
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 
 @pytest.fixture(scope="module")

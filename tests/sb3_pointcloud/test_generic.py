@@ -75,7 +75,7 @@ def test_collision_reward_is_a_number_a_callable_or_the_envs_peek():
 
 
 def test_packed_storage_is_chosen_for_the_point_cloud_layout_only():
-    from envs.search_coverage import SearchCoverageEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     ours = SearchCoverageEnv(sensor_resolution=(8, 6)).observation_space
     assert is_point_cloud_space(ours)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch as th
 
-from envs.voxel_map import fps_order
 from sb3_pointcloud.point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn
+from search_coverage_envs.voxel_map import fps_order
 
 
 def _cloud(rng, b=3, n=40, n_valid=(40, 25, 7)):

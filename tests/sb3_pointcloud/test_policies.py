@@ -6,9 +6,9 @@ import torch as th
 from sb3_contrib import QRDQN
 from stable_baselines3 import DQN
 
-from envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud import C51Policy, DuelingDQNPolicy, DuelingQRDQNPolicy
 from sb3_pointcloud.policies import DuelingHead, SpectralLinear
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 TINY = {"features_extractor_kwargs": {"arch": "Cs32h2", "k": 8, "block_dims": (32,), "attn_dim": 32,
                                       "embed_dim": 16}, "net_arch": [32]}
@@ -108,8 +108,8 @@ def test_shared_neighbours_give_the_same_loss_and_gradients():
     """The policy's neighbour cache (online and target extractors share one) changes no number."""
     from stable_baselines3.common.env_util import make_vec_env
 
-    from envs.search_coverage import SearchCoverageEnv
     from sb3_pointcloud import CollisionFreeWrapper, Rainbow
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(40, 24), max_points=192)),
                        n_envs=1, seed=0)

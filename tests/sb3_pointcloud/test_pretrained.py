@@ -25,7 +25,7 @@ def test_plain_sb3_load_plays_a_masked_episode():
     import gymnasium as gym
     from stable_baselines3 import DQN
 
-    import envs  # noqa: F401
+    import search_coverage_envs  # noqa: F401
     from sb3_pointcloud.evaluation import model_env_options
 
     model = DQN.load(MODEL, buffer_size=1, device="cpu")  # the plain SB3 API; C51Policy comes from its path

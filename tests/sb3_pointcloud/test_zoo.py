@@ -147,7 +147,7 @@ def test_importing_the_package_changes_nothing_in_rl_zoo3():
         "from stable_baselines3.common.callbacks import EvalCallback\n"
         "from rl_zoo3.callbacks import TrialEvalCallback\n"
         "before = (dict(rl_zoo3.ALGOS), dict(ho.HYPERPARAMS_SAMPLER), em.ExperimentManager.learn)\n"
-        "import sb3_pointcloud, sb3_pointcloud.zoo, sb3_pointcloud.cli, sb3_pointcloud.zoo_patches, envs\n"
+        "import sb3_pointcloud, sb3_pointcloud.zoo, sb3_pointcloud.cli, sb3_pointcloud.zoo_patches, search_coverage_envs\n"
         "assert (dict(rl_zoo3.ALGOS), dict(ho.HYPERPARAMS_SAMPLER), em.ExperimentManager.learn) == before\n"
         "assert em.EvalCallback is EvalCallback and em.TrialEvalCallback is TrialEvalCallback\n"
     )
@@ -178,9 +178,9 @@ def test_zoo_eval_callbacks_pass_masks(tmp_path):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.logger import configure
 
-    from envs.search_coverage import SearchCoverageEnv
     from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN
     from sb3_pointcloud.callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     with patched_zoo():
         assert exp_manager.EvalCallback is MaskedEvalCallback
@@ -276,7 +276,7 @@ def test_subproc_vec_env_and_a_fresh_process_load(tmp_path):
     code = f"""
 import numpy as np
 from stable_baselines3 import DQN
-from envs.search_coverage import SearchCoverageEnv
+from search_coverage_envs.search_coverage import SearchCoverageEnv
 from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN
 env = CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(40, 24), max_points=192, max_episode_steps=40),
                            on_illegal="raise")
@@ -321,9 +321,9 @@ def test_enjoy_plays_the_masked_policy_unless_told_otherwise(masked):
     models take them from the env that enjoy made (rl_zoo3's create_test_env)."""
     from stable_baselines3.common.env_util import make_vec_env
 
-    from envs.search_coverage import SearchCoverageEnv
     from sb3_pointcloud import CollisionFreeWrapper
     from sb3_pointcloud.zoo_patches import PlayEnv
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     kw = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 20}
     env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**kw)), seed=0)
@@ -351,7 +351,7 @@ def test_the_eval_env_gets_the_configs_env_kwargs():
     given); under patched_zoo the evaluation env gets them too."""
     from rl_zoo3.exp_manager import ExperimentManager
 
-    from envs.contract import ObsLayout
+    from search_coverage_envs.contract import ObsLayout
 
     conf = zoo.config_path("rainbow")
     with patched_zoo():
@@ -370,9 +370,9 @@ def test_checkpoint_pair_survives_a_failed_buffer_write(tmp_path):
 
     from stable_baselines3.common.env_util import make_vec_env
 
-    from envs.search_coverage import SearchCoverageEnv
     from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN
     from sb3_pointcloud.callbacks import ResumableCheckpoint
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(40, 24), max_points=192)))
     model = MaskedDQN("PointCloudPolicy", env, buffer_size=500, learning_starts=50, seed=0, policy_kwargs=dict(
