@@ -25,6 +25,8 @@ from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
 from sb3_contrib.common.maskable.utils import is_masking_supported
 from stable_baselines3.common.callbacks import BaseCallback
 
+from .io import atomic_write
+
 
 class ResumableCheckpoint(BaseCallback):
     """:param save_freq: env steps between checkpoints (per env: divided by n_envs)
@@ -137,11 +139,7 @@ class MaskedEvalCallback(MaskableEvalCallback):
         self._cpu_rows = [*getattr(self, "_cpu_rows", []),
                           {"timesteps": int(self.num_timesteps), "cpu_seconds": round(cpu, 2),
                            "mean_reward": float(self.last_mean_reward)}]
-        path = f"{self.log_path}_cpu.json"
-        tmp = f"{path}.tmp"
-        with open(tmp, "w") as f:
-            json.dump(self._cpu_rows, f, indent=1)
-        os.replace(tmp, path)
+        atomic_write(f"{self.log_path}_cpu.json", lambda f: json.dump(self._cpu_rows, f, indent=1))
 
 
 class MaskedTrialEvalCallback(TrialEvalCallback, MaskedEvalCallback):

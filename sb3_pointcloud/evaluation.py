@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
-import tempfile
-from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from .io import atomic_write
+from .stats import iqm, t_interval
 
 CSV_FIELDS = ("agent", "episode", "seed", "step", "points", "targets", "floor")
 
@@ -154,43 +154,19 @@ def _accepts_masks(agent) -> bool:
         return False
 
 
-def _t_ci(x: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and half-width of the 95 % Student-t interval."""
-    from scipy import stats
-
-    n = x.shape[axis]
-    mean = x.mean(axis=axis)
-    if n < 2:
-        return mean, np.zeros_like(mean, dtype=np.float64)
-    sem = x.std(axis=axis, ddof=1) / math.sqrt(n)
-    return mean, sem * stats.t.ppf(0.975, n - 1)
-
-
 def iqm_ci(finals: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
-    """rliable's IQM of the final points, with a stratified-bootstrap 95 % CI."""
-    from rliable import library as rly
-    from rliable import metrics
-
-    scores = {"a": np.asarray(finals, dtype=np.float64).reshape(-1, 1)}
-    # rliable draws from numpy's global generator: seed it for a reproducible CI, and put the
-    # caller's state back afterwards.
-    state = np.random.get_state()
-    try:
-        np.random.seed(seed)
-        point, ci = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps)
-    finally:
-        np.random.set_state(state)
-    return float(point["a"][0]), float(ci["a"][0, 0]), float(ci["a"][1, 0])
+    """rliable's IQM of the final points, with a stratified-bootstrap 95 % CI (:func:`stats.iqm`)."""
+    return iqm(np.asarray(finals).reshape(-1), reps=reps, seed=seed)
 
 
 def summarize(run: dict[str, np.ndarray]) -> dict[str, Any]:
     pts = run["points"].astype(np.float64)
-    mean, half = _t_ci(pts)
+    mean, half = t_interval(pts)
     finals = pts[:, -1]
-    f_mean, f_half = _t_ci(finals)
+    f_mean, f_half = t_interval(finals)
     best, worst = int(np.argmax(finals)), int(np.argmin(finals))
     auc = pts[:, 1:].mean(axis=1)
-    a_mean, a_half = _t_ci(auc)
+    a_mean, a_half = t_interval(auc)
     iqm, iqm_lo, iqm_hi = iqm_ci(finals)
     ft = run["first_target"]
     found = ft >= 0
@@ -213,21 +189,6 @@ def summarize(run: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
-def _atomic_write(path: str, write: Callable) -> None:
-    """Write to a temporary file beside ``path``, then rename: never a half-written result."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
 def write_results(runs: dict[str, dict[str, np.ndarray]], out: str, seed: int, meta: dict | None = None) -> dict:
     """episodes.csv, summary.json and comparison.png in ``out``; returns the summary."""
     def csv_rows(f):
@@ -239,9 +200,9 @@ def write_results(runs: dict[str, dict[str, np.ndarray]], out: str, seed: int, m
                 for t in range(n_t):
                     w.writerow((agent, e, seed + e, t, run["points"][e, t], run["targets"][e, t], run["floor"][e, t]))
 
-    _atomic_write(os.path.join(out, "episodes.csv"), csv_rows)
+    atomic_write(os.path.join(out, "episodes.csv"), csv_rows)
     summary = {"meta": {**(meta or {}), "seed": seed}, "agents": {a: summarize(r) for a, r in runs.items()}}
-    _atomic_write(os.path.join(out, "summary.json"), lambda f: json.dump(summary, f, indent=1))
+    atomic_write(os.path.join(out, "summary.json"), lambda f: json.dump(summary, f, indent=1))
     from .plots import plot_comparison
 
     plot_comparison(summary, os.path.join(out, "comparison.png"))

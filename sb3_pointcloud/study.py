@@ -42,7 +42,7 @@ import numpy as np
 import yaml
 
 from .arch import ArchSpec
-from .evaluation import _atomic_write
+from .io import atomic_write
 
 # One reduced width for every arch of the study (issue 13): the CPU preset's channels, with a
 # second block as wide as the first. The paper's widths are embed 64, blocks (128, 256), D 256.
@@ -253,7 +253,7 @@ def _trial_config(config: dict, params: dict, run_dir: str) -> str:
         if k not in ("arch", "seed"):
             section[k] = v
     path = os.path.join(run_dir, "config.yml")
-    _atomic_write(path, lambda f: yaml.safe_dump({config["env"]: section}, f, sort_keys=False))
+    atomic_write(path, lambda f: yaml.safe_dump({config["env"]: section}, f, sort_keys=False))
     return path
 
 
@@ -350,7 +350,7 @@ def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False
         "finals": pts[:, -1].astype(int).tolist(), "aucs": np.round(pts[:, 1:].mean(axis=1), 3).tolist(),
         "curve": _read_curves(log_root),
     }
-    _atomic_write(os.path.join(run_dir, "result.json"), lambda f: json.dump(result, f))
+    atomic_write(os.path.join(run_dir, "result.json"), lambda f: json.dump(result, f))
     shutil.rmtree(os.path.join(run_dir, "checkpoint"), ignore_errors=True)  # the finished model stays
     for stale in glob.glob(os.path.join(run_dir, "checkpoint-*")):
         shutil.rmtree(stale, ignore_errors=True)

@@ -27,7 +27,8 @@ import os
 
 import numpy as np
 
-from .evaluation import _atomic_write
+from . import stats
+from .io import atomic_write
 
 # The paper's claims about its architectures (§V), as tests on the study's runs. A test is
 # (x, y, metric, relation): metric "final" = the protocol's points at the last step per layout;
@@ -90,7 +91,7 @@ def baseline_runs(config: dict, study_dir: str, names=BASELINES) -> dict[str, di
             pts = run["points"].astype(np.float64)
             cached["agents"][name] = {"finals": pts[:, -1].tolist(), "aucs": pts[:, 1:].mean(axis=1).round(3).tolist()}
             env.close()
-        _atomic_write(path, lambda f: json.dump(cached, f))
+        atomic_write(path, lambda f: json.dump(cached, f))
     return cached["agents"]
 
 
@@ -111,31 +112,12 @@ def _scores(runs: list[dict], metric: str) -> np.ndarray:
     raise ValueError(f"unknown metric {metric!r}")
 
 
-def _seeded(fn):
-    """rliable bootstraps with numpy's global RNG: seed it, then put the caller's state back."""
-    state = np.random.get_state()
-    try:
-        np.random.seed(0)
-        return fn()
-    finally:
-        np.random.set_state(state)
-
-
 def iqm(scores: np.ndarray, reps: int = 2000) -> tuple[float, float, float]:
-    from rliable import library as rly
-    from rliable import metrics
-
-    point, ci = _seeded(lambda: rly.get_interval_estimates({"a": scores}, lambda s: np.array([metrics.aggregate_iqm(s)]),
-                                                           reps=reps))
-    return float(point["a"][0]), float(ci["a"][0, 0]), float(ci["a"][1, 0])
+    return stats.iqm(scores, reps=reps)
 
 
 def prob_improvement(x: np.ndarray, y: np.ndarray, reps: int = 2000) -> tuple[float, float, float]:
-    from rliable import library as rly
-    from rliable import metrics
-
-    point, ci = _seeded(lambda: rly.get_interval_estimates({"x,y": (x, y)}, metrics.probability_of_improvement, reps=reps))
-    return float(point["x,y"]), float(np.ravel(ci["x,y"])[0]), float(np.ravel(ci["x,y"])[1])
+    return stats.probability_of_improvement(x, y, reps=reps)
 
 
 def verdict(relation: str, lo: float, hi: float) -> str:
@@ -146,8 +128,6 @@ def verdict(relation: str, lo: float, hi: float) -> str:
 
 def _t_band(curves: list[tuple[np.ndarray, np.ndarray]], n: int = 100):
     """Mean and 95 % t-interval over seeds of curves interpolated onto a shared step grid."""
-    from scipy import stats
-
     curves = [(s, v) for s, v in curves if len(s) > 1]
     if not curves:
         return None
@@ -157,10 +137,7 @@ def _t_band(curves: list[tuple[np.ndarray, np.ndarray]], n: int = 100):
         return None
     grid = np.linspace(start, end, n)
     ys = np.stack([np.interp(grid, s, v) for s, v in curves])
-    mean = ys.mean(0)
-    if len(ys) < 2:
-        return grid, mean, mean, mean
-    half = ys.std(0, ddof=1) / np.sqrt(len(ys)) * stats.t.ppf(0.975, len(ys) - 1)
+    mean, half = stats.t_interval(ys)
     return grid, mean, mean - half, mean + half
 
 
@@ -293,8 +270,8 @@ def run_report(args) -> int:
         if plot_claim(c, runs, os.path.join(out, f"claim_{c['id']}.png"), baselines):
             report.setdefault("figures", []).append(f"claim_{c['id']}.png")
     text = markdown(report)
-    _atomic_write(os.path.join(out, "report.json"), lambda f: json.dump(report, f, indent=1))
-    _atomic_write(os.path.join(out, "report.md"), lambda f: f.write(text))
+    atomic_write(os.path.join(out, "report.json"), lambda f: json.dump(report, f, indent=1))
+    atomic_write(os.path.join(out, "report.md"), lambda f: f.write(text))
     print(text)
     print(f"wrote {os.path.join(out, 'report.md')}, report.json and {len(report.get('figures', []))} claim figures")
     return 0

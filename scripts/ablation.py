@@ -44,8 +44,7 @@ def _done(path: str) -> set[tuple[str, int]]:
 
 
 def report(path: str) -> None:
-    from rliable import library as rly
-    from rliable import metrics
+    from sb3_pointcloud import stats
 
     rows = list(csv.DictReader(open(path)))
     print(f"{'variant':28s} {'n':>2s} {'mean':>7s} {'IQM':>7s} {'95% CI':>16s}  per seed")
@@ -53,13 +52,10 @@ def report(path: str) -> None:
         rs = sorted((int(r["seed"]), float(r["return"])) for r in rows if r["variant"] == name)
         if not rs:
             continue
-        x = np.array([v for _, v in rs]).reshape(-1, 1)
-        state = np.random.get_state()
-        np.random.seed(0)
-        point, ci = rly.get_interval_estimates({"a": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=2000)
-        np.random.set_state(state)
+        x = np.array([v for _, v in rs])
+        point, lo, hi = stats.iqm(x)
         seeds = ", ".join(f"{s}: {v:.1f}" for s, v in rs)
-        print(f"{name:28s} {len(rs):2d} {x.mean():7.1f} {point['a'][0]:7.1f} [{ci['a'][0, 0]:6.1f}, {ci['a'][1, 0]:6.1f}]  {seeds}")
+        print(f"{name:28s} {len(rs):2d} {x.mean():7.1f} {point:7.1f} [{lo:6.1f}, {hi:6.1f}]  {seeds}")
 
 
 def main() -> int:

@@ -18,12 +18,13 @@ import argparse
 import csv
 import fnmatch
 import json
-import math
 import os
 import sys
 
 import numpy as np
-from scipy import stats
+
+from sb3_pointcloud import stats
+from sb3_pointcloud.io import atomic_write
 
 
 def load(path: str) -> dict[str, dict[str, np.ndarray]]:
@@ -40,35 +41,21 @@ def load(path: str) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def _t_ci(x: np.ndarray) -> tuple[float, float]:
-    if len(x) < 2:
-        return float(x.mean()), float("nan")
-    return float(x.mean()), float(x.std(ddof=1) / math.sqrt(len(x)) * stats.t.ppf(0.975, len(x) - 1))
-
-
 def aggregate(models: dict[str, dict[str, np.ndarray]], ref: dict[str, np.ndarray], reps: int = 2000) -> dict:
-    from rliable import library as rly
-    from rliable import metrics
-
     res = {}
     for key in ("final", "auc"):
         x = np.stack([m[key] for m in models.values()])  # (runs, layouts)
         y = ref[key][None, :]
-        state = np.random.get_state()
-        try:
-            np.random.seed(0)
-            point, ci = rly.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=reps)
-        finally:
-            np.random.set_state(state)
+        point, lo, hi = stats.iqm(x, reps=reps)
         per_seed = x.mean(axis=1)
-        mean, half = _t_ci(per_seed)
+        mean, half = (float(v) for v in stats.t_interval(per_seed))
         res[key] = {
             "per_seed": [round(float(v), 2) for v in per_seed],
             "mean_over_seeds": round(mean, 2), "ci95_over_seeds": round(half, 2),
-            "iqm": round(float(point["x"][0]), 2),
-            "iqm_ci": [round(float(ci["x"][0, 0]), 2), round(float(ci["x"][1, 0]), 2)],
+            "iqm": round(point, 2),
+            "iqm_ci": [round(lo, 2), round(hi, 2)],
             "reference_mean": round(float(y.mean()), 2),
-            "prob_improvement": round(float(metrics.probability_of_improvement(x, y)), 3),
+            "prob_improvement": round(stats.probability_of_improvement(x, y, reps=reps)[0], 3),
             "seeds_above_reference_mean": int((per_seed > y.mean()).sum()),
         }
     return res
@@ -107,13 +94,9 @@ def main() -> int:
     ]
     text = "\n".join(lines) + "\n"
     print(text)
-    os.makedirs(out, exist_ok=True)
-    with open(os.path.join(out, "report.json.tmp"), "w") as fh:
-        json.dump({"reference": a.reference, "models": list(models), **agg}, fh, indent=1)
-    os.replace(os.path.join(out, "report.json.tmp"), os.path.join(out, "report.json"))
-    with open(os.path.join(out, "report.md.tmp"), "w") as fh:
-        fh.write(text)
-    os.replace(os.path.join(out, "report.md.tmp"), os.path.join(out, "report.md"))
+    atomic_write(os.path.join(out, "report.json"),
+                 lambda fh: json.dump({"reference": a.reference, "models": list(models), **agg}, fh, indent=1))
+    atomic_write(os.path.join(out, "report.md"), lambda fh: fh.write(text))
     return 0
 
 
