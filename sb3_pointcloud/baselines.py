@@ -27,6 +27,8 @@ import numpy as np
 
 from search_coverage_envs.contract import FLOOR, HEADING_STEPS, MOVES, OBSTACLE, TARGET, WALL, Action, ObsLayout, next_pose
 
+from .masks import env_masks
+
 ROTATE_CCW = Action.ROTATE_CCW
 
 
@@ -38,6 +40,7 @@ class Baseline:
     """Common ``predict``; subclasses give ``act(obs) -> int``."""
 
     name = "baseline"
+    accepts_action_masks = False  # baselines read the env's masks themselves
 
     def __init__(self, env) -> None:
         self.env = env
@@ -61,7 +64,7 @@ class GreedyOracle(Baseline):
     name = "greedy"
 
     def act(self, obs):
-        mask = _attr(self.env, "action_masks")()
+        mask = env_masks(self.env)
         peek = _attr(self.env, "peek")
         legal = np.flatnonzero(mask)
         rewards = np.array([peek(int(a)) for a in legal])
@@ -76,7 +79,7 @@ class RandomLegal(Baseline):
         self.rng = np.random.default_rng(seed)
 
     def act(self, obs):
-        return int(self.rng.choice(np.flatnonzero(_attr(self.env, "action_masks")())))
+        return int(self.rng.choice(np.flatnonzero(env_masks(self.env))))
 
 
 LOOKAHEAD_MAX_DEPTH = 4  # 6^k action sequences per step: 1,296 at k = 4, minutes per episode
@@ -92,7 +95,7 @@ class Lookahead(Baseline):
         self.name = f"lookahead-{k}"
 
     def act(self, obs):
-        mask = _attr(self.env, "action_masks")()
+        mask = env_masks(self.env)
         peek_path = _attr(self.env, "peek_path")
         start = _attr(self.env, "pose")
         best, best_key = None, None
@@ -135,7 +138,7 @@ class _Navigator(Baseline):
     def _learn(self, obs) -> tuple[int, int]:
         pose = _attr(self.env, "pose")
         self.visited.add(pose[:2])
-        mask = _attr(self.env, "action_masks")()
+        mask = env_masks(self.env)
         for a in MOVES:
             if not mask[a]:
                 self.blocked.add(next_pose(pose, a)[:2])

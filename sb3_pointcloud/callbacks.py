@@ -22,10 +22,10 @@ import time
 
 from rl_zoo3.callbacks import TrialEvalCallback
 from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
-from sb3_contrib.common.maskable.utils import is_masking_supported
 from stable_baselines3.common.callbacks import BaseCallback
 
 from .io import atomic_write
+from .masks import is_masking_supported
 
 
 class ResumableCheckpoint(BaseCallback):

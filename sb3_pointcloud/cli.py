@@ -136,7 +136,8 @@ def cmd_plot_training(args) -> int:
 
 
 def cmd_record_episode(args) -> int:
-    from .evaluation import _accepts_masks, load_agent
+    from .evaluation import load_agent
+    from .masks import env_masks, supports_masks
     from .plots import plot_episode, write_gif, write_ply
 
     check_out_dir("--out", args.out)
@@ -153,9 +154,9 @@ def cmd_record_episode(args) -> int:
     pose = env.get_wrapper_attr
     frames = [{"obs": obs, "pose": pose("pose"), "grid_shape": grid}]
     images = [env.render()]
-    takes_masks = _accepts_masks(agent)
+    takes_masks = supports_masks(agent)
     for _ in range(args.steps):
-        kw = {"action_masks": env.get_wrapper_attr("action_masks")()} if takes_masks else {}
+        kw = {"action_masks": env_masks(env)} if takes_masks else {}
         action, _ = agent.predict(obs, deterministic=True, **kw)
         obs, _, term, trunc, info = env.step(int(np.asarray(action).reshape(())))
         frames.append({"obs": obs, "pose": pose("pose"), "grid_shape": grid})

@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 from .io import atomic_write
+from .masks import env_masks, supports_masks
 from .stats import iqm, t_interval
 
 CSV_FIELDS = ("agent", "episode", "seed", "step", "points", "targets", "floor")
@@ -48,8 +49,7 @@ def run_agent(agent, env: gym.Env, episodes: int, steps: int, seed: int = 0, pro
     out = {k: np.zeros(shape, dtype=np.int64) for k in ("points", "targets", "floor")}
     first = np.full(episodes, -1, dtype=np.int64)
     collisions = np.zeros(episodes, dtype=np.int64)
-    masks_fn = env.get_wrapper_attr("action_masks")
-    takes_masks = _accepts_masks(agent)
+    takes_masks = supports_masks(agent)
     for e in range(episodes):
         obs, info = env.reset(seed=seed + e)
         if hasattr(agent, "reset"):
@@ -58,7 +58,7 @@ def run_agent(agent, env: gym.Env, episodes: int, steps: int, seed: int = 0, pro
         if info["targets_found"] > 0:
             first[e] = 0
         for t in range(1, steps + 1):
-            kw = {"action_masks": masks_fn()} if takes_masks else {}
+            kw = {"action_masks": env_masks(env)} if takes_masks else {}
             action, _ = agent.predict(obs, deterministic=True, **kw)
             obs, _, terminated, truncated, info = env.step(int(np.asarray(action).reshape(())))
             row.append(_points(info))
@@ -89,12 +89,14 @@ class EpsilonGreedy:
     One generator, seeded once, so an evaluation is reproducible.
     """
 
+    accepts_action_masks = True
+
     def __init__(self, agent, epsilon: float, n_actions: int, seed: int = 0):
         if not 0.0 <= float(epsilon) <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
         self.agent, self.epsilon, self.n_actions = agent, float(epsilon), int(n_actions)
         self.rng = np.random.default_rng(seed)
-        self._inner_masks = _accepts_masks(agent)
+        self._inner_masks = supports_masks(agent)
 
     def reset(self) -> None:
         if hasattr(self.agent, "reset"):
@@ -120,8 +122,10 @@ class LoopBreaker:
     that takes ``action_masks``.
     """
 
+    accepts_action_masks = True
+
     def __init__(self, agent, n_actions: int):
-        if not _accepts_masks(agent):
+        if not supports_masks(agent):
             raise ValueError(f"LoopBreaker needs an agent whose predict takes action_masks, got {type(agent).__name__}")
         self.agent, self.n_actions = agent, int(n_actions)
         self.tries: dict[bytes, np.ndarray] = {}
@@ -143,15 +147,6 @@ class LoopBreaker:
         action, state = self.agent.predict(observation, state, episode_start, deterministic, action_masks=least)
         counts[int(np.asarray(action).reshape(()))] += 1
         return action, state
-
-
-def _accepts_masks(agent) -> bool:
-    import inspect
-
-    try:
-        return "action_masks" in inspect.signature(agent.predict).parameters
-    except (AttributeError, TypeError, ValueError):
-        return False
 
 
 def iqm_ci(finals: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:

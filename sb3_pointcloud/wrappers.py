@@ -5,6 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from .masks import env_masks
+
 
 class IllegalActionError(ValueError):
     """An illegal action reached an env wrapped to refuse it."""
@@ -28,7 +30,7 @@ class CollisionFreeWrapper(gym.Wrapper):
         self.n_refused = 0
 
     def action_masks(self) -> np.ndarray:
-        return np.asarray(self.env.get_wrapper_attr("action_masks")(), dtype=bool)
+        return env_masks(self.env)
 
     def peek(self, action) -> float:
         return self.env.get_wrapper_attr("peek")(action)

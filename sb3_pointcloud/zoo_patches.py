@@ -30,6 +30,8 @@ import importlib
 from contextlib import contextmanager
 from typing import Any
 
+from .masks import env_masks
+
 # (module, attribute path, what we need of it): the surface of rl_zoo3 that we touch.
 PATCHED = (
     ("rl_zoo3.utils", "ALGOS", dict),
@@ -57,9 +59,8 @@ class PlayEnv:
         if cls.env is None or not cls.masked:
             return None
         try:
-            import numpy as np
 
-            return np.stack(cls.env.env_method("action_masks")).astype(bool)
+            return env_masks(cls.env)
         except AttributeError:
             return None
 

@@ -16,35 +16,10 @@ import numpy as np
 import torch as th
 
 from ..buffers import PointCloudReplayBuffer
+from ..masks import env_masks, validate_masks
 
 # The episode statistics logged by default (SearchCoverageEnv's info keys; absent keys are skipped).
 EPISODE_INFO_KEYS = ("targets_found", "floor_found", "n_points")
-
-
-def validate_masks(action_masks, n_actions: int, n_rows: int | None = None) -> np.ndarray:
-    """Action masks as a (rows, A) bool array, or a ValueError naming what is wrong.
-
-    Accepted: shape (A,) or (rows, A); booleans, or numbers that are all 0 or 1; at least one
-    legal action per row. ``n_rows``, when given, is the number of observations.
-    """
-    arr = np.asarray(action_masks)
-    if arr.dtype == object or not (arr.dtype == bool or np.issubdtype(arr.dtype, np.number)):
-        raise ValueError(f"action_masks must be booleans or 0/1 numbers, got dtype {arr.dtype}")
-    if arr.ndim == 1:
-        arr = arr[None]
-    if arr.ndim != 2 or arr.shape[1] != n_actions or (n_rows is not None and arr.shape[0] != n_rows):
-        want = f"({n_actions},) or ({n_rows if n_rows is not None else 'n_envs'}, {n_actions})"
-        raise ValueError(f"action_masks must have shape {want}, got {np.asarray(action_masks).shape}")
-    if arr.dtype != bool:
-        if not np.isin(arr, (0, 1)).all():
-            bad = arr[~np.isin(arr, (0, 1))].ravel()[:3].tolist()
-            raise ValueError(f"action_masks must be booleans or 0/1 (True = legal), got values such as {bad}; "
-                             "an index list of legal actions is not a mask")
-        arr = arr.astype(bool)
-    empty = np.flatnonzero(~arr.any(axis=1))
-    if len(empty):
-        raise ValueError(f"action_masks row {int(empty[0])} allows no action: at least one must be legal")
-    return arr
 
 
 def _rows(obs, idx):
@@ -54,6 +29,8 @@ def _rows(obs, idx):
 
 class MaskedMixin:
     """Needs ``self._q_values(obs_tensor) -> (B, A)``; used with DQN-like algorithms."""
+
+    accepts_action_masks = True  # predict(..., action_masks=): see sb3_pointcloud.masks.supports_masks
 
     def _init_masked(self, collision_reward=None, episode_info_keys=EPISODE_INFO_KEYS) -> None:
         if collision_reward is not None and not callable(collision_reward):
@@ -83,11 +60,11 @@ class MaskedMixin:
     # ------------------------------------------------------------------------- masks
     def _env_masks(self) -> np.ndarray:
         try:
-            raw = self.env.env_method("action_masks")
+            raw = env_masks(self.env)
         except AttributeError:
             raise TypeError(f"{type(self).__name__} needs an env with action_masks() (sb3-contrib's convention): wrap it "
                             "in sb3_pointcloud.CollisionFreeWrapper or sb3_contrib's ActionMasker") from None
-        return validate_masks(np.stack(raw), int(self.action_space.n), self.env.num_envs)  # (n_envs, A)
+        return validate_masks(raw, int(self.action_space.n), self.env.num_envs)  # (n_envs, A)
 
     def _q_numpy(self, observation) -> np.ndarray:
         """Q-values (B, A) of a batch of observations, as float32 numpy, for acting."""
