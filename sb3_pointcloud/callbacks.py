@@ -114,7 +114,7 @@ class MaskedEvalCallback(MaskableEvalCallback):
     picked by how rarely the unmasked argmax collides, not by the masked policy that is
     deployed. This callback masks whenever the model is one of ours and the eval env exposes
     ``action_masks()``; otherwise it evaluates exactly as SB3's ``EvalCallback``.
-    ``zoo_patches.patched_zoo()`` puts it (and :class:`MaskedTrialEvalCallback`) in the zoo's place.
+    ``zoo.patches.patched_zoo()`` puts it (and :class:`MaskedTrialEvalCallback`) in the zoo's place.
 
     Each evaluation also records the training process's CPU time so far (user + system, all
     threads: ``time.process_time``) as ``time/cpu_seconds``, and, with a ``log_path``, in

@@ -15,40 +15,13 @@
 from __future__ import annotations
 
 import argparse
-import ast
 import json
 import os
 import sys
 
 import numpy as np
 
-
-def parse_kwargs(items: list[str] | None) -> dict:
-    """zoo-style ``key:value`` pairs; values are Python literals where they parse."""
-    out = {}
-    for item in items or []:
-        if ":" not in item:
-            raise SystemExit(f"--env-kwargs expects key:value, got {item!r}")
-        key, value = item.split(":", 1)
-        try:
-            out[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            out[key] = value
-    return out
-
-
-def make_env(env_id: str, env_kwargs: dict, steps: int | None = None):
-    import gymnasium as gym
-
-    import search_coverage_envs  # noqa: F401  (registers the ids)
-
-    kwargs = dict(env_kwargs)
-    if steps is not None:
-        kwargs.setdefault("max_episode_steps", steps)
-    try:
-        return gym.make(env_id, **kwargs)
-    except gym.error.Error as err:
-        raise SystemExit(f"--env {env_id!r}: {err}") from None
+from .experiment import check_key_values, make_env, option, parse_kwargs, train
 
 
 def check_out_dir(flag: str, path: str) -> None:
@@ -223,42 +196,23 @@ def build_parser() -> argparse.ArgumentParser:
 ZOO_COMMANDS = ("train", "enjoy", "record-video")
 
 
-def _pop_option(argv: list[str], name: str) -> str | None:
-    if name in argv:
-        i = argv.index(name)
-        if i + 1 >= len(argv):
-            raise SystemExit(f"{name} needs a value")
-        value = argv[i + 1]
-        del argv[i : i + 2]
-        return value
-    return None
-
-
-def _option(argv: list[str], *names: str, default: str | None = None) -> str | None:
-    for name in names:
-        if name in argv and argv.index(name) + 1 < len(argv):
-            return argv[argv.index(name) + 1]
-    return default
-
-
 def run_zoo(command: str, argv: list[str]) -> int:
     """Delegate to rl_zoo3's own train / enjoy / record_video with our registrations."""
+    if command == "train":
+        return train(argv)
     import search_coverage_envs  # noqa: F401  (registers the env ids in this process)
 
-    from . import zoo
-    from .zoo_patches import ZooPatchError, patched_zoo
+    from .zoo import ZooPatchError, patched_zoo
 
     argv = list(argv)
-    _check_key_values(argv)
-    algo = _option(argv, "--algo", default="rainbow")
+    check_key_values(argv)
+    algo = option(argv, "--algo", default="rainbow")
     if "--algo" not in argv:
         argv = ["--algo", algo, *argv]
     unmasked = "--unmasked" in argv  # ours: enjoy / record-video play the unmasked argmax
     argv = [a for a in argv if a != "--unmasked"]
     try:
-        with patched_zoo(inference=command != "train", masked=not unmasked):
-            if command == "train":
-                return _zoo_train(argv, algo, zoo)
+        with patched_zoo(inference=True, masked=not unmasked):
             if command == "enjoy":
                 from rl_zoo3.enjoy import enjoy
 
@@ -276,76 +230,6 @@ def run_zoo(command: str, argv: list[str]) -> int:
             return 0
     except ZooPatchError as err:
         raise SystemExit(str(err)) from None
-
-
-KEY_VALUE_FLAGS = ("-params", "--hyperparams", "--env-kwargs", "--eval-env-kwargs")
-
-
-def _check_key_values(argv: list[str]) -> None:
-    """The zoo evals ``key:value`` items; check their syntax first, for an error that names them."""
-    flag = None
-    for item in argv:
-        if item.startswith("-") and not _is_number(item):
-            flag = item if item in KEY_VALUE_FLAGS else None
-            continue
-        if flag is None:
-            continue
-        if ":" not in item:
-            raise SystemExit(f"{flag} expects key:value items, got {item!r}")
-        key, value = item.split(":", 1)
-        try:
-            compile(value, f"<{flag} {key}>", "eval")
-        except SyntaxError as err:
-            raise SystemExit(f"{flag} {key}: {value!r} is not a Python expression ({err.msg})") from None
-
-
-def _is_number(item: str) -> bool:
-    try:
-        float(item)
-        return True
-    except ValueError:
-        return False
-
-
-def _check_resume(path: str) -> None:
-    """``-i``: the model must exist; say loudly when its replay buffer is not beside it (the zoo
-    would go on with an empty buffer without a word)."""
-    if not os.path.isfile(path):
-        raise SystemExit(f"-i {path!r}: no such model file")
-    buffer = os.path.join(os.path.dirname(path), "replay_buffer.pkl")
-    if not os.path.isfile(buffer):
-        print(f"WARNING: -i {path!r} has no replay_buffer.pkl beside it: training resumes with an EMPTY replay "
-              "buffer (learning_starts applies again only to a fresh run)", file=sys.stderr, flush=True)
-
-
-def _zoo_train(argv: list[str], algo: str, zoo) -> int:
-    preset, arch = _pop_option(argv, "--preset"), _pop_option(argv, "--arch")
-    n = _option(argv, "-n", "--n-timesteps")
-    if n is not None:
-        try:
-            ok = int(n) >= 1
-        except ValueError:
-            ok = False
-        if not ok:  # the zoo reads any n < 1 as "the config's", silently
-            raise SystemExit(f"-n/--n-timesteps must be an integer >= 1 (or left out for the config's), got {n!r}")
-    if "--conf-file" not in argv and "-conf" not in argv and algo in zoo.ZOO_ALGOS:
-        env_id = _option(argv, "--env", default="CartPole-v1")
-        try:
-            conf = (zoo.preset_config(algo, env_id, preset, arch, os.path.join("logs", ".configs"))
-                    if preset or arch else zoo.config_path(algo))
-        except ValueError as err:
-            raise SystemExit(str(err)) from None
-        argv += ["--conf-file", conf]
-    elif preset or arch:
-        raise SystemExit("--preset / --arch apply to our shipped configs; drop --conf-file to use them")
-    resume = _option(argv, "-i", "--trained-agent")
-    if resume:
-        _check_resume(resume)
-    from rl_zoo3.train import train as zoo_train
-
-    sys.argv = ["sb3-pointcloud train", *argv]
-    zoo_train()
-    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -101,7 +101,7 @@ def study_config(args) -> dict:
 
 
 def _parse_env_kwargs(items) -> dict:
-    from .cli import parse_kwargs
+    from .experiment import parse_kwargs
 
     return parse_kwargs(items)
 
@@ -307,15 +307,14 @@ def _final_model(log_root: str, env_id: str) -> str:
 
 def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False) -> dict:
     """Train and evaluate one grid point; returns its results (also written to its folder)."""
-    from .cli import main as cli_main
-    from .cli import make_env
     from .evaluation import load_agent, model_env_options, run_agent, summarize
+    from .experiment import make_env, train
 
     run_dir = os.path.join(study_dir, "runs", grid_key(params))
     log_root = os.path.join(run_dir, "logs")
     os.makedirs(run_dir, exist_ok=True)
     conf = _trial_config(config, params, run_dir)
-    argv = ["train", "--algo", config["algo"], "--env", config["env"], "--conf-file", conf, "-f", log_root,
+    argv = ["--algo", config["algo"], "--env", config["env"], "--conf-file", conf, "-f", log_root,
             "--seed", str(params["seed"]), "--eval-freq", str(config["eval_freq"]),
             "--eval-episodes", str(config["eval_episodes"])]
     if config["hyperparams"]:
@@ -328,7 +327,7 @@ def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False
     import torch as th
 
     t0, cpu0 = time.time(), time.process_time()
-    cli_main(argv)
+    train(argv)
     train_s, train_cpu_s = time.time() - t0, time.process_time() - cpu0
     model_path = _final_model(log_root, config["env"])
     # The training env's options (sensor, scene), the protocol's length, the model's memory options.

@@ -81,8 +81,8 @@ def baseline_runs(config: dict, study_dir: str, names=BASELINES) -> dict[str, di
         cached = {"key": key, "agents": {}}
     missing = [n for n in names if n not in cached["agents"]]
     if missing:
-        from .cli import make_env
         from .evaluation import load_agent, run_agent
+        from .experiment import make_env
 
         env_kwargs = {k: v for k, v in config["env_kwargs"].items() if k not in ("max_episode_steps", "time_horizon")}
         for name in missing:

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from sb3_pointcloud import zoo
-from sb3_pointcloud.zoo_patches import patched_zoo
+from sb3_pointcloud.zoo import patched_zoo
 
 TINY = ["--env", "SearchCoverage-v0", "--env-kwargs", "sensor_resolution:(40,24)", "max_points:192",
         "max_episode_steps:20"]
@@ -147,7 +147,7 @@ def test_importing_the_package_changes_nothing_in_rl_zoo3():
         "from stable_baselines3.common.callbacks import EvalCallback\n"
         "from rl_zoo3.callbacks import TrialEvalCallback\n"
         "before = (dict(rl_zoo3.ALGOS), dict(ho.HYPERPARAMS_SAMPLER), em.ExperimentManager.learn)\n"
-        "import sb3_pointcloud, sb3_pointcloud.zoo, sb3_pointcloud.cli, sb3_pointcloud.zoo_patches, search_coverage_envs\n"
+        "import sb3_pointcloud, sb3_pointcloud.zoo, sb3_pointcloud.cli, sb3_pointcloud.zoo.patches, search_coverage_envs\n"
         "assert (dict(rl_zoo3.ALGOS), dict(ho.HYPERPARAMS_SAMPLER), em.ExperimentManager.learn) == before\n"
         "assert em.EvalCallback is EvalCallback and em.TrialEvalCallback is TrialEvalCallback\n"
     )
@@ -157,7 +157,7 @@ def test_importing_the_package_changes_nothing_in_rl_zoo3():
 def test_a_moved_zoo_attribute_is_named(monkeypatch):
     from rl_zoo3 import exp_manager
 
-    from sb3_pointcloud.zoo_patches import ZooPatchError, check_zoo
+    from sb3_pointcloud.zoo import ZooPatchError, check_zoo
 
     monkeypatch.delattr(exp_manager, "TrialEvalCallback")
     with pytest.raises(ZooPatchError, match="rl_zoo3.exp_manager.TrialEvalCallback"):
@@ -322,7 +322,6 @@ def test_enjoy_plays_the_masked_policy_unless_told_otherwise(masked):
     from stable_baselines3.common.env_util import make_vec_env
 
     from sb3_pointcloud import CollisionFreeWrapper
-    from sb3_pointcloud.zoo_patches import PlayEnv
     from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     kw = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 20}
@@ -330,18 +329,18 @@ def test_enjoy_plays_the_masked_policy_unless_told_otherwise(masked):
     obs = env.reset()
     while env.env_method("action_masks")[0][0]:  # turn until "forward" is illegal
         obs, *_ = env.step(np.array([4]))
-    with patched_zoo(inference=True, masked=masked):
+    with patched_zoo(inference=True, masked=masked) as play:
         from rl_zoo3 import enjoy, utils
 
         assert enjoy.create_test_env.__name__ == "make"  # the remembering wrapper
-        PlayEnv.env = env  # what the patched create_test_env records
+        play.env = env  # what the patched create_test_env records
         cls = utils.ALGOS["masked_dqn"]
         model = cls("PointCloudPolicy", env, buffer_size=10, learning_starts=0, seed=0, policy_kwargs=dict(
             net_arch=[16], features_extractor_kwargs=dict(arch="Cs16h2", k=8, embed_dim=8, block_dims=(16,),
                                                           attn_dim=16)))
         _always_forward(model)
         action, _ = model.predict(obs, deterministic=True)
-    assert PlayEnv.env is None  # forgotten on exit
+    assert play.env is None  # forgotten on exit
     legal = env.env_method("action_masks")[0]
     assert legal[int(action[0])] == masked  # masked: a legal turn; unmasked: forward, into the wall
 

@@ -1,6 +1,6 @@
 """rl_zoo3 integration: our algorithms, their Optuna samplers, our configs and presets.
 
-``ZOO_ALGOS`` and ``SAMPLERS`` are what :func:`sb3_pointcloud.zoo_patches.patched_zoo` puts in
+``ZOO_ALGOS`` and ``SAMPLERS`` are what :func:`sb3_pointcloud.zoo.patches.patched_zoo` puts in
 rl_zoo3's registries while our CLI runs, so the zoo's own ``train`` / ``enjoy`` /
 ``record_video`` run them unchanged. Importing this module changes nothing in rl_zoo3.
 """
@@ -13,9 +13,9 @@ from typing import Any
 
 import yaml
 
-from .algorithms import MaskedDQN, MaskedQRDQN, Rainbow
-from .arch import PAPER_ARCHS, ArchSpec
-from .extractor import CPU_PRESET
+from ..algorithms import MaskedDQN, MaskedQRDQN, Rainbow
+from ..arch import PAPER_ARCHS, ArchSpec
+from ..extractor import CPU_PRESET
 
 ZOO_ALGOS = {"masked_dqn": MaskedDQN, "masked_qrdqn": MaskedQRDQN, "rainbow": Rainbow}
 SAMPLER_ARCHS = ("Cs16h2", "Cs32h4", "Cs64h4", "Cs32s16h4")
@@ -110,35 +110,6 @@ def preset_config(algo: str, env_id: str, preset: str | None, arch: str | None, 
     with open(path, "w") as f:
         yaml.safe_dump({env_id: section}, f, sort_keys=False)
     return path
-
-
-def _small_buffer_load(cls: type) -> type:
-    class Inference(cls):
-        @classmethod
-        def load(klass, *args, **kwargs):
-            kwargs.setdefault("buffer_size", 1)
-            return super().load(*args, **kwargs)
-
-        def predict(self, observation, state=None, episode_start=None, deterministic=False, action_masks=None):
-            if action_masks is None:  # the zoo's enjoy / record_video pass none: the play env's
-                from .zoo_patches import PlayEnv
-
-                action_masks = PlayEnv.masks()
-            return super().predict(observation, state, episode_start, deterministic, action_masks=action_masks)
-
-    Inference.__name__, Inference.__qualname__ = cls.__name__, cls.__qualname__
-    return Inference
-
-
-def inference_classes() -> dict[str, type]:
-    """Our algorithms with ``load`` defaulting to ``buffer_size=1``, playing masked.
-
-    ``rl_zoo3.enjoy`` / ``record_video`` pass ``buffer_size=1`` only to their own hard-coded
-    off-policy list, so without this a loaded model would allocate its whole replay buffer; and
-    they call ``predict`` without masks, so ``predict`` takes them from the play env
-    (:class:`sb3_pointcloud.zoo_patches.PlayEnv`).
-    """
-    return {name: _small_buffer_load(cls) for name, cls in ZOO_ALGOS.items()}
 
 
 __all__ = ["config_path", "config_sections", "config_section", "config_kwargs", "preset_config", "ZOO_ALGOS", "SAMPLERS", "PAPER_ARCHS"]

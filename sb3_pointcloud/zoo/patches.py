@@ -30,7 +30,8 @@ import importlib
 from contextlib import contextmanager
 from typing import Any
 
-from .masks import env_masks
+from ..masks import env_masks
+from .registry import SAMPLERS, ZOO_ALGOS
 
 # (module, attribute path, what we need of it): the surface of rl_zoo3 that we touch.
 PATCHED = (
@@ -48,19 +49,20 @@ PATCHED_FOR_PLAY = (
 
 
 class PlayEnv:
-    """The env that ``enjoy`` / ``record-video`` made, while ``patched_zoo(inference=True)`` runs."""
+    """The env that ``enjoy`` / ``record-video`` made: one per ``patched_zoo(inference=True)``,
+    which yields it; the remembering ``create_test_env`` sets it and the inference classes read
+    its masks (passed to both explicitly, no state on a class)."""
 
-    env = None
-    masked = True
+    def __init__(self, masked: bool = True) -> None:
+        self.env = None
+        self.masked = masked
 
-    @classmethod
-    def masks(cls):
+    def masks(self):
         """(n_envs, A) legal actions of the play env, or None (no env, unmasked play, or no masks)."""
-        if cls.env is None or not cls.masked:
+        if self.env is None or not self.masked:
             return None
         try:
-
-            return env_masks(cls.env)
+            return env_masks(self.env)
         except AttributeError:
             return None
 
@@ -85,7 +87,7 @@ def _resolve(module: str, path: str) -> tuple[Any, str, Any]:
 
         raise ZooPatchError(
             f"rl_zoo3 {getattr(rl_zoo3, '__version__', '?')} has no {module}.{path}, which sb3-pointcloud patches "
-            "(sb3_pointcloud/zoo_patches.py); it was written against rl_zoo3 2.7-2.9"
+            "(sb3_pointcloud/zoo/patches.py); it was written against rl_zoo3 2.7-2.9"
         )
     return owner, name, getattr(owner, name)
 
@@ -105,19 +107,19 @@ def patched_zoo(inference: bool = False, masked: bool = True):
     :param inference: register the algorithms with ``load(buffer_size=1)`` and a masked
         ``predict`` (enjoy, videos)
     :param masked: with ``inference``, play with the play env's action masks
+    :return: (as the context's value) the :class:`PlayEnv` that enjoy / record-video fill
     """
-    from .callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
-    from .zoo import SAMPLERS, ZOO_ALGOS, inference_classes
+    from ..callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
 
     check_zoo(play=inference)
+    play = PlayEnv(masked)
     play_patches = []
     if inference:
         for module, path, _ in PATCHED_FOR_PLAY:
             owner, name, original = _resolve(module, path)
             play_patches.append((owner, name, original))
-            setattr(owner, name, _remembering(original))
-        PlayEnv.masked = masked
-    algos = inference_classes() if inference else dict(ZOO_ALGOS)
+            setattr(owner, name, _remembering(original, play))
+    algos = inference_classes(play) if inference else dict(ZOO_ALGOS)
     _, _, zoo_algos = _resolve("rl_zoo3.utils", "ALGOS")
     _, _, samplers = _resolve("rl_zoo3.hyperparams_opt", "HYPERPARAMS_SAMPLER")
     manager, _, zoo_learn = _resolve("rl_zoo3.exp_manager", "ExperimentManager.learn")
@@ -133,11 +135,11 @@ def patched_zoo(inference: bool = False, masked: bool = True):
     manager.learn = _continuing_learn(zoo_learn)
     manager._preprocess_hyperparams = _eval_env_gets_config_kwargs(zoo_preprocess)
     try:
-        yield
+        yield play
     finally:
         for owner, name, original in play_patches:
             setattr(owner, name, original)
-        PlayEnv.env = None
+        play.env = None
         manager.learn = zoo_learn
         manager._preprocess_hyperparams = zoo_preprocess
         for name, value in saved_attrs.items():
@@ -161,7 +163,7 @@ def _eval_env_gets_config_kwargs(zoo_preprocess):
     return preprocess
 
 
-def _remembering(create_test_env):
+def _remembering(create_test_env, play: PlayEnv):
     """``create_test_env`` that remembers its env and, like the training run, builds it with the
     saved config's ``env_kwargs`` under the explicit ones (``record_video`` reads only
     ``args.yml``, so a model trained with memory options met an env without them)."""
@@ -170,8 +172,8 @@ def _remembering(create_test_env):
         hyperparams = kwargs.get("hyperparams") or {}
         if "env_kwargs" in hyperparams:
             kwargs["env_kwargs"] = {**(hyperparams.pop("env_kwargs") or {}), **(kwargs.get("env_kwargs") or {})}
-        PlayEnv.env = create_test_env(env_id, *args, **kwargs)
-        return PlayEnv.env
+        play.env = create_test_env(env_id, *args, **kwargs)
+        return play.env
 
     return make
 
@@ -218,3 +220,30 @@ def _continuing_learn(zoo_learn):
             self.n_timesteps = total
 
     return learn
+
+
+def _small_buffer_load(cls: type, play: PlayEnv) -> type:
+    class Inference(cls):
+        @classmethod
+        def load(klass, *args, **kwargs):
+            kwargs.setdefault("buffer_size", 1)
+            return super().load(*args, **kwargs)
+
+        def predict(self, observation, state=None, episode_start=None, deterministic=False, action_masks=None):
+            if action_masks is None:  # the zoo's enjoy / record_video pass none: the play env's
+                action_masks = play.masks()
+            return super().predict(observation, state, episode_start, deterministic, action_masks=action_masks)
+
+    Inference.__name__, Inference.__qualname__ = cls.__name__, cls.__qualname__
+    return Inference
+
+
+def inference_classes(play: PlayEnv) -> dict[str, type]:
+    """Our algorithms with ``load`` defaulting to ``buffer_size=1``, playing masked.
+
+    ``rl_zoo3.enjoy`` / ``record_video`` pass ``buffer_size=1`` only to their own hard-coded
+    off-policy list, so without this a loaded model would allocate its whole replay buffer; and
+    they call ``predict`` without masks, so ``predict`` takes them from the play env
+    (``play``, a :class:`PlayEnv`).
+    """
+    return {name: _small_buffer_load(cls, play) for name, cls in ZOO_ALGOS.items()}
