@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -344,6 +345,13 @@ class SearchCoverageEnv(gym.Env):
         finally:
             self._pose = saved
         return total
+
+    @property
+    def observation_options(self) -> dict[str, Any]:
+        """The constructor arguments that shape the observation (the memory options and
+        ``max_points``), as plain JSON values: an agent records them with its saved model, so it
+        is played later in an env that gives the observations it was trained on."""
+        return {**dataclasses.asdict(self.config.memory), "max_points": self.config.map.max_points}
 
     @property
     def pose(self) -> tuple[int, int, int]:

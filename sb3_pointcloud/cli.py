@@ -46,7 +46,7 @@ def check_out_file(flag: str, path: str) -> None:
 def agent_env_kwargs(spec: str, env_kwargs: dict, steps: int | None) -> dict:
     """``env_kwargs`` plus, for a model file, the memory options it was trained with (trail, time
     feature), unless ``env_kwargs`` says otherwise: a saved model plays without repeating them."""
-    from .evaluation import model_env_options
+    from .model_files import model_env_options
 
     kwargs = dict(env_kwargs)
     if spec.endswith(".zip") and os.path.exists(spec):

@@ -230,29 +230,6 @@ def load_model(path: str):
     return cls.load(path, buffer_size=1, device="cpu")
 
 
-def model_env_options(path: str, steps: int | None) -> dict:
-    """The env's memory options that a saved model was trained with, from its observation space.
-
-    ``{"trail": ..., "time_feature": ...}`` (and ``time_horizon=steps`` with the time feature),
-    so an evaluation builds the env the model expects; ``{}`` for a model whose observation is
-    not one of the contract's layouts.
-    """
-    from stable_baselines3.common.save_util import load_from_zip_file
-
-    from search_coverage_envs.contract import ObsLayout
-
-    data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
-    space = data.get("observation_space")
-    try:
-        layout = ObsLayout.from_shape(space.shape)
-    except (AttributeError, ValueError):
-        return {}
-    opts = {"trail": layout.trail, "time_feature": layout.time_feature}
-    if layout.time_feature and steps is not None:
-        opts["time_horizon"] = int(steps)
-    return opts
-
-
 def check_model_fits(model, env, spec: str) -> None:
     """A clear error where a model's observation space is not the env's."""
     ours, theirs = env.observation_space, getattr(model, "observation_space", None)

@@ -307,8 +307,9 @@ def _final_model(log_root: str, env_id: str) -> str:
 
 def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False) -> dict:
     """Train and evaluate one grid point; returns its results (also written to its folder)."""
-    from .evaluation import load_agent, model_env_options, run_agent, summarize
+    from .evaluation import load_agent, run_agent, summarize
     from .experiment import make_env, train
+    from .model_files import model_env_options
 
     run_dir = os.path.join(study_dir, "runs", grid_key(params))
     log_root = os.path.join(run_dir, "logs")

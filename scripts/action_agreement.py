@@ -19,7 +19,8 @@ import gymnasium as gym
 import torch as th
 
 import search_coverage_envs  # noqa: F401  (registers the ids)
-from sb3_pointcloud.evaluation import load_model, model_env_options
+from sb3_pointcloud.evaluation import load_model
+from sb3_pointcloud.model_files import model_env_options
 from search_coverage_envs.search_coverage import ACTION_NAMES
 
 

@@ -22,6 +22,17 @@ from ..masks import env_masks, validate_masks
 EPISODE_INFO_KEYS = ("targets_found", "floor_found", "n_points")
 
 
+def _env_options(env) -> dict | None:
+    """The first env's ``observation_options`` (SearchCoverageEnv's), or None for other envs."""
+    if env is None:
+        return None
+    try:
+        opts = env.get_attr("observation_options", [0])[0]
+    except AttributeError:
+        return None
+    return dict(opts) if isinstance(opts, dict) else None
+
+
 def _rows(obs, idx):
     """Rows ``idx`` of a batch of observations (per key for a Dict observation)."""
     return {k: v[idx] for k, v in obs.items()} if isinstance(obs, dict) else obs[idx]
@@ -39,6 +50,8 @@ class MaskedMixin:
                 raise ValueError(f"collision_reward must be None, a finite number or a callable, got {collision_reward!r}")
         self.collision_reward = collision_reward
         self.episode_info_keys = tuple(episode_info_keys or ())
+        # The env's observation options, saved with the model as plain JSON (model_files reads them).
+        self.env_options = _env_options(self.env)
         self._n_proposals = 0
         self._n_illegal = 0
         self._episode_stats = {k: deque(maxlen=100) for k in self.episode_info_keys}

@@ -26,7 +26,7 @@ def test_plain_sb3_load_plays_a_masked_episode():
     from stable_baselines3 import DQN
 
     import search_coverage_envs  # noqa: F401
-    from sb3_pointcloud.evaluation import model_env_options
+    from sb3_pointcloud.model_files import model_env_options
 
     model = DQN.load(MODEL, buffer_size=1, device="cpu")  # the plain SB3 API; C51Policy comes from its path
     env = gym.make("SearchCoverage-v0", max_episode_steps=100, **model_env_options(MODEL, 100))
@@ -57,7 +57,7 @@ def test_record_episode_reads_the_models_memory_options(tmp_path):
     """record-episode builds the env the model was trained for (trail, time feature), as evaluate
     does; before, a memory model needed them repeated in --env-kwargs or failed on its shape."""
     from sb3_pointcloud.cli import main
-    from sb3_pointcloud.evaluation import model_env_options
+    from sb3_pointcloud.model_files import model_env_options
 
     assert model_env_options(MODEL, 6) != {}  # the shipped agent has the memory channels
     out = tmp_path / "ep"
