@@ -54,6 +54,21 @@ def pop_option(argv: list[str], name: str) -> str | None:
     return None
 
 
+def option_values(argv: list[str], *names: str) -> list[str]:
+    """Every value given to the flags ``names``, as ``NAME VALUE`` or ``NAME=VALUE`` (and ``-nVALUE``
+    for a one-letter flag), in order."""
+    values = []
+    for i, item in enumerate(argv):
+        for name in names:
+            if item == name:
+                values.append(argv[i + 1] if i + 1 < len(argv) else "")
+            elif item.startswith(name + "="):
+                values.append(item[len(name) + 1:])
+            elif len(name) == 2 and not name.startswith("--") and item.startswith(name) and not item.startswith("--"):
+                values.append(item[2:])
+    return values
+
+
 def option(argv: list[str], *names: str, default: str | None = None) -> str | None:
     for name in names:
         if name in argv and argv.index(name) + 1 < len(argv):
@@ -126,8 +141,7 @@ def _zoo_train(argv: list[str], algo: str) -> int:
     from .zoo import ZOO_ALGOS, config_path, preset_config
 
     preset, arch = pop_option(argv, "--preset"), pop_option(argv, "--arch")
-    n = option(argv, "-n", "--n-timesteps")
-    if n is not None:
+    for n in option_values(argv, "-n", "--n-timesteps"):  # argparse keeps the last; check every one
         try:
             ok = int(n) >= 1
         except ValueError:

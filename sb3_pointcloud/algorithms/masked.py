@@ -81,9 +81,23 @@ class MaskedMixin:
 
     def _q_numpy(self, observation) -> np.ndarray:
         """Q-values (B, A) of a batch of observations, as float32 numpy, for acting."""
-        obs_t, _ = self.policy.obs_to_tensor(observation)
+        obs_t, _ = self.policy.obs_to_tensor(self._as_space_dtype(observation))
         with th.inference_mode():
             return self._q_values(obs_t).float().cpu().numpy()
+
+    def _as_space_dtype(self, observation):
+        """The observation in its Box's dtype, as SB3 stores it (a float64 or float16 array from a
+        user would otherwise reach the extractor in another dtype); NaN is refused."""
+        space = self.observation_space
+        if isinstance(observation, dict) or not hasattr(space, "dtype") or not np.issubdtype(space.dtype, np.floating):
+            return observation
+        arr = np.asarray(observation)
+        if not np.issubdtype(arr.dtype, np.number) and arr.dtype != bool:
+            raise ValueError(f"observation must be numeric, got dtype {arr.dtype}")
+        arr = arr.astype(space.dtype, copy=False)
+        if np.isnan(arr).any():
+            raise ValueError("observation contains NaN")
+        return arr
 
     @staticmethod
     def _argmax_legal(q: np.ndarray, masks: np.ndarray) -> np.ndarray:

@@ -79,6 +79,9 @@ def _cli(*args, cwd):
     (["evaluate", "--agents", "lookahead-12", "--episodes", "1", "--steps", "1"], r"in \[1, 4\]"),
     (["train", "--algo", "rainbow", "--env", "SearchCoverage-v0", "-n", "-100"], "-n/--n-timesteps must be"),
     (["train", "--algo", "rainbow", "--env", "SearchCoverage-v0", "-n", "ten"], "-n/--n-timesteps must be"),
+    # argparse keeps the last -n, and reads --flag=value: each one is checked
+    (["train", "--algo", "rainbow", "--env", "SearchCoverage-v0", "-n", "10", "-n", "0"], "-n/--n-timesteps must be"),
+    (["train", "--algo", "rainbow", "--env", "SearchCoverage-v0", "--n-timesteps=0"], "-n/--n-timesteps must be"),
 ])
 def test_bad_cli_arguments_fail_before_any_work(args, message, tmp_path):
     (tmp_path / "afile").write_text("keep me")
@@ -254,3 +257,29 @@ def test_sensors_that_can_never_see_a_point_are_refused(kwargs, message):
 
     with pytest.raises(ValueError, match=message):
         SearchCoverageEnv(**{"sensor_resolution": (8, 6), **kwargs})
+
+
+@pytest.mark.parametrize("algo", ["MaskedDQN", "MaskedQRDQN", "Rainbow"])
+def test_masked_predict_casts_observations_as_sb3_does_and_refuses_nan(algo):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import sb3_pointcloud
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    env = make_vec_env(lambda: sb3_pointcloud.CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(40, 24),
+                                                                                        max_points=192)))
+    model = getattr(sb3_pointcloud, algo)("PointCloudPolicy", env, buffer_size=10, policy_kwargs={
+        "features_extractor_kwargs": {"arch": "Cs8h1", "k": 4}, "net_arch": [8]})
+    obs, masks = env.reset(), np.stack(env.env_method("action_masks"))
+    expected, _ = model.predict(obs, deterministic=True, action_masks=masks)
+    for dtype in (np.float64, np.float16):
+        got, _ = model.predict(obs.astype(dtype), deterministic=True, action_masks=masks)
+        assert got == expected or dtype == np.float16  # float16 rounds the input, the call must still work
+        single, _ = model.predict(obs[0].astype(dtype), deterministic=True, action_masks=masks[0])
+        assert np.ndim(single) == 0
+    bad = obs.copy()
+    bad[0, 3, 0] = np.nan
+    with pytest.raises(ValueError, match="observation contains NaN"):
+        model.predict(bad, action_masks=masks)
+    with pytest.raises(ValueError, match="[Oo]bservation"):
+        model.predict(obs[:, :5], action_masks=masks)
