@@ -42,7 +42,7 @@ import numpy as np
 import yaml
 
 from .arch import ArchSpec
-from .io import atomic_write
+from .io import atomic_write, atomic_write_bytes
 
 # One reduced width for every arch of the study (issue 13): the CPU preset's channels, with a
 # second block as wide as the first. The paper's widths are embed 64, blocks (128, 256), D 256.
@@ -157,11 +157,55 @@ def open_storage(url: str | None, study_dir: str, heartbeat: int, grace: int, ma
 
         path = url or os.path.join(study_dir, JOURNAL_NAME)
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        return JournalStorage(JournalFileBackend(path, lock_obj=JournalFileOpenLock(path)))
+        lock = JournalFileOpenLock(path)
+        if os.path.exists(path):
+            lock.acquire()
+            try:
+                repair_journal(path)
+            finally:
+                lock.release()
+        return JournalStorage(JournalFileBackend(path, lock_obj=lock))
     if "://" not in url:
         raise ValueError(f"--storage must be a journal file (*.log) or a database URL such as postgresql://..., got {url!r}")
     return RDBStorage(url, heartbeat_interval=heartbeat, grace_period=grace,
                       heartbeat_stale_trial_callback=_retry(max_retry), engine_kwargs={"pool_pre_ping": True})
+
+
+def repair_journal(path: str) -> list[int]:
+    """Drop the records of an Optuna journal file that cannot be read, before anyone appends.
+
+    A write cut short (a kill, a full disk) leaves a last line without its newline: Optuna skips
+    it on reading, but the next append lands on the same line and turns it into garbage, after
+    which every read fails. Here a torn last line and any line that is not JSON are removed;
+    the damaged file is kept beside it (``<path>.damaged-<ns>``) and a warning names the lines.
+    Call it under the journal's lock. Returns the 1-based numbers of the dropped lines.
+    """
+    import warnings
+
+    with open(path, "rb") as f:
+        raw = f.read()
+    lines = raw.split(b"\n")
+    torn = lines.pop()  # b"" when the file ends with a newline
+    bad = [i + 1 for i, line in enumerate(lines) if not _is_json(line)]
+    if not torn and not bad:
+        return []
+    backup = f"{path}.damaged-{time.time_ns()}"
+    shutil.copy2(path, backup)
+    keep = [line for i, line in enumerate(lines) if i + 1 not in bad]
+    dropped = bad + ([len(lines) + 1] if torn else [])
+    atomic_write_bytes(path, b"".join(line + b"\n" for line in keep))
+    warnings.warn(f"journal {path}: dropped {len(dropped)} unreadable record(s) at line(s) {dropped} "
+                  f"({'a torn last line, ' if torn else ''}{len(bad)} not JSON); the damaged file is kept as {backup}",
+                  RuntimeWarning, stacklevel=2)
+    return dropped
+
+
+def _is_json(line: bytes) -> bool:
+    try:
+        json.loads(line)
+        return True
+    except ValueError:
+        return False
 
 
 def _retry(max_retry: int):
