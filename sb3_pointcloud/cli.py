@@ -19,8 +19,6 @@ import json
 import os
 import sys
 
-import numpy as np
-
 from .experiment import check_key_values, make_env, option, parse_kwargs, train
 
 
@@ -109,8 +107,7 @@ def cmd_plot_training(args) -> int:
 
 
 def cmd_record_episode(args) -> int:
-    from .evaluation import load_agent
-    from .masks import env_masks, supports_masks
+    from .evaluation import load_agent, record_episode
     from .plots import plot_episode, write_gif, write_ply
 
     check_out_dir("--out", args.out)
@@ -120,22 +117,9 @@ def cmd_record_episode(args) -> int:
         agent = load_agent(args.agent, env, seed=args.seed)
     except ValueError as err:
         raise SystemExit(f"--agent {args.agent!r}: {err}") from None
-    obs, info = env.reset(seed=args.seed)
-    if hasattr(agent, "reset"):
-        agent.reset()
-    grid = env.get_wrapper_attr("grid_shape")
-    pose = env.get_wrapper_attr
-    frames = [{"obs": obs, "pose": pose("pose"), "grid_shape": grid}]
-    images = [env.render()]
-    takes_masks = supports_masks(agent)
-    for _ in range(args.steps):
-        kw = {"action_masks": env_masks(env)} if takes_masks else {}
-        action, _ = agent.predict(obs, deterministic=True, **kw)
-        obs, _, term, trunc, info = env.step(int(np.asarray(action).reshape(())))
-        frames.append({"obs": obs, "pose": pose("pose"), "grid_shape": grid})
-        images.append(env.render())
-        if term or trunc:
-            break
+    frames, info = record_episode(agent, env, args.steps, args.seed, render=True)
+    images = [f.pop("image") for f in frames]
+    grid = frames[0]["grid_shape"]
     os.makedirs(args.out, exist_ok=True)
     plot_episode(frames, os.path.join(args.out, "trajectory.png"))
     write_gif(images, os.path.join(args.out, "episode.gif"))

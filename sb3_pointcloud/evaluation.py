@@ -37,6 +37,35 @@ def _points(info: dict) -> tuple[int, int, int]:
     return t + f, t, f
 
 
+def record_episode(agent, env: gym.Env, steps: int, seed: int, render: bool = False) -> tuple[list[dict], dict]:
+    """One episode on layout ``reset(seed=seed)``, masked and deterministic as the protocol plays.
+
+    :return: one frame per step (``obs``, ``pose``, ``grid_shape``, ``points`` so far, and the
+        ``image`` of ``env.render()`` with ``render``), and the last info
+    """
+    obs, info = env.reset(seed=seed)
+    if hasattr(agent, "reset"):
+        agent.reset()
+    grid = env.get_wrapper_attr("grid_shape")
+
+    def frame(o, i):
+        out = {"obs": o, "pose": env.get_wrapper_attr("pose"), "grid_shape": grid, "points": _points(i)[0]}
+        if render:
+            out["image"] = env.render()
+        return out
+
+    frames = [frame(obs, info)]
+    takes_masks = supports_masks(agent)
+    for _ in range(steps):
+        kw = {"action_masks": env_masks(env)} if takes_masks else {}
+        action, _ = agent.predict(obs, deterministic=True, **kw)
+        obs, _, term, trunc, info = env.step(int(np.asarray(action).reshape(())))
+        frames.append(frame(obs, info))
+        if term or trunc:
+            break
+    return frames, info
+
+
 def run_agent(agent, env: gym.Env, episodes: int, steps: int, seed: int = 0, progress=None) -> dict[str, np.ndarray]:
     """Roll ``agent`` (anything with SB3's ``predict``) for the protocol.
 

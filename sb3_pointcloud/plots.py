@@ -130,6 +130,49 @@ def plot_episode(frames: list[dict], path: str, snapshots: list[int] | None = No
     plt.close(fig)
 
 
+def plot_head_to_head(episodes: dict[str, list[dict]], path: str, title: str = "") -> None:
+    """Agents on the same layout: each one's final cloud and path (top-down), and the points
+    over steps of all of them.
+
+    :param episodes: label -> frames (``obs``, ``pose``, ``grid_shape``, ``points``), as
+        :func:`sb3_pointcloud.evaluation.record_episode` gives them
+    """
+    plt = _plt()
+    n = len(episodes)
+    fig, axes = plt.subplots(1, n + 1, figsize=(3.3 * n + 4.2, 3.5), dpi=110,
+                             gridspec_kw={"width_ratios": [1] * n + [1.35]})
+    colours = ["#1e3cdc", "#d2691e", "#2e8b57", "#8b008b"]
+    for k, (ax, (label, frames)) in enumerate(zip(axes[:n], episodes.items())):
+        nx, ny = frames[0]["grid_shape"]
+        xyz, cls = _world_points(frames[-1]["obs"], frames[-1]["grid_shape"])
+        for c, (name, colour) in _CLASS_COLOURS.items():
+            sel = cls == c
+            if sel.any():
+                ax.scatter(xyz[sel, 0], xyz[sel, 1], s=4 if c != TARGET else 2, c=colour, label=name)
+        path_xy = np.array([(f["pose"][0] + 0.5, f["pose"][1] + 0.5) for f in frames])
+        ax.plot(path_xy[:, 0], path_xy[:, 1], color=colours[k % len(colours)], linewidth=1.2)
+        ax.plot(*path_xy[0], "o", color=colours[k % len(colours)], markersize=4)
+        ax.set_xlim(0, nx)
+        ax.set_ylim(0, ny)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"{label}: {frames[-1]['points']} points", fontsize=9)
+    axes[0].legend(fontsize=6, loc="upper left")
+    curve = axes[n]
+    for k, (label, frames) in enumerate(episodes.items()):
+        curve.plot([f["points"] for f in frames], color=colours[k % len(colours)], label=label)
+    curve.set_xlabel("step")
+    curve.set_ylabel("target + floor points")
+    curve.legend(fontsize=8)
+    curve.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def write_ply(obs: np.ndarray, grid_shape, path: str) -> int:
     """The cloud of an observation as an ASCII PLY (x y z, and colour by class); returns n."""
     xyz, cls = _world_points(obs, grid_shape)
