@@ -6,11 +6,11 @@ subprocesses are safe). String entry points keep the import light.
 
 from gymnasium.envs.registration import register, registry
 
-from .config import CLASS_NAMES, FLOOR, OBSTACLE, TARGET, WALL
+from .config import CLASS_NAMES, FLOOR, OBSTACLE, TARGET, WALL, EnvConfig
 
 # The episode length is gymnasium's TimeLimit (so gym.make(id, max_episode_steps=N) works);
 # the env's own limit is off for the registered ids.
-MAX_EPISODE_STEPS = 65
+MAX_EPISODE_STEPS = EnvConfig.max_episode_steps  # the paper's 65
 ENV_IDS = {
     "SearchCoverage-v0": {},
     "SearchCoverage-MultiRoom-v0": {"scene": "multi_room", "n_targets": 3, "max_points": 1024},

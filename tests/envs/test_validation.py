@@ -71,3 +71,25 @@ def test_methods_before_reset_explain_themselves():
     env = SearchCoverageEnv(**SMALL)
     with pytest.raises(RuntimeError, match="reset"):
         env.action_masks()
+
+
+def test_constructor_defaults_are_the_config_dataclasses_defaults():
+    """Each env default is written once, in envs/config.py: the constructor's equal its fields'."""
+    import dataclasses
+    import inspect
+
+    from search_coverage_envs.config import EnvConfig, MapConfig, MemoryConfig, RewardConfig, SceneConfig, SensorConfig
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    fields = {}
+    for prefix, cls in (("", SceneConfig), ("sensor_", SensorConfig), ("", MapConfig), ("", RewardConfig),
+                        ("", MemoryConfig), ("", EnvConfig)):
+        for f in dataclasses.fields(cls):
+            if f.default is not dataclasses.MISSING:
+                fields[prefix + f.name] = f.default
+    fields["scene"] = SceneConfig.name
+    params = inspect.signature(SearchCoverageEnv.__init__).parameters
+    checked = [name for name in params if name in fields and params[name].default is not None]
+    assert len(checked) >= 20
+    for name in checked:
+        assert params[name].default == fields[name], name
