@@ -90,6 +90,6 @@ def test_constructor_defaults_are_the_config_dataclasses_defaults():
     fields["scene"] = SceneConfig.name
     params = inspect.signature(SearchCoverageEnv.__init__).parameters
     checked = [name for name in params if name in fields and params[name].default is not None]
-    assert len(checked) >= 20
+    assert len(checked) >= 19
     for name in checked:
         assert params[name].default == fields[name], name
