@@ -248,14 +248,12 @@ def load_model(path: str):
     """Load a saved model with the algorithm its policy class belongs to (for inference)."""
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    from .algorithms import MaskedDQN, MaskedQRDQN, Rainbow
-    from .policies import C51Policy, DuelingQRDQNPolicy
+    from .algorithms import algorithm_for_policy
 
     if not os.path.exists(path):
         raise ValueError(f"model file {path!r} does not exist")
     data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
-    policy = data.get("policy_class")
-    cls = Rainbow if policy is C51Policy else MaskedQRDQN if policy is DuelingQRDQNPolicy else MaskedDQN
+    cls = algorithm_for_policy(data.get("policy_class"))
     return cls.load(path, buffer_size=1, device="cpu")
 
 

@@ -23,12 +23,12 @@ import warnings
 import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN, MaskedQRDQN, Rainbow
+from sb3_pointcloud import CollisionFreeWrapper, MaskedQRDQN, Rainbow
+from sb3_pointcloud.algorithms import ALGORITHMS as ALGOS
 from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 KW = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 30}
 EX = {"arch": "Cs16h2", "k": 12, "embed_dim": 16, "block_dims": (32,), "attn_dim": 32}
-ALGOS = {"masked_dqn": MaskedDQN, "masked_qrdqn": MaskedQRDQN, "rainbow": Rainbow}
 
 
 def evaluate(policy_fn, n: int = 10, env_kw: dict | None = None) -> tuple[float, float]:

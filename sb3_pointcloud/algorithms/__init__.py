@@ -3,5 +3,6 @@
 from .dqn import MaskedDQN
 from .qrdqn import MaskedQRDQN
 from .rainbow import Rainbow, categorical_projection
+from .registry import ALGORITHMS, algorithm_for_policy
 
-__all__ = ["MaskedDQN", "MaskedQRDQN", "Rainbow", "categorical_projection"]
+__all__ = ["ALGORITHMS", "MaskedDQN", "MaskedQRDQN", "Rainbow", "algorithm_for_policy", "categorical_projection"]

@@ -13,11 +13,11 @@ from typing import Any
 
 import yaml
 
-from ..algorithms import MaskedDQN, MaskedQRDQN, Rainbow
+from ..algorithms import ALGORITHMS
 from ..arch import PAPER_ARCHS, ArchSpec
 from ..extractor import CPU_PRESET
 
-ZOO_ALGOS = {"masked_dqn": MaskedDQN, "masked_qrdqn": MaskedQRDQN, "rainbow": Rainbow}
+ZOO_ALGOS = dict(ALGORITHMS)  # the zoo's --algo names are the registry's
 SAMPLER_ARCHS = ("Cs16h2", "Cs32h4", "Cs64h4", "Cs32s16h4")
 
 

@@ -13,7 +13,7 @@ PKG = os.path.dirname(sb3_pointcloud.__file__)
 FLOORS = {
     0: {"arch", "point_ops", "extractor", "policies", "buffers", "masks", "io", "stats", "plots", "wrappers",
         "baselines", "callbacks", "model_files", "algorithms", "algorithms.dqn", "algorithms.qrdqn", "algorithms.rainbow",
-        "algorithms.masked", "__init__"},
+        "algorithms.masked", "algorithms.registry", "__init__"},
     1: {"zoo", "zoo.registry", "zoo.patches"},
     2: {"evaluation", "experiment", "study", "study_report"},
     3: {"cli", "__main__"},
