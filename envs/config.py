@@ -95,7 +95,7 @@ class SensorConfig:
     resolution: tuple[int, int] = (640, 380)  # [px] width, height
     min_range: float = 0.5  # [cell] depth along the optical axis
     max_range: float = 5.0  # [cell]
-    height: float = 1.6  # [cell] above the floor; sees the floor from 4.06 cells out
+    height: float = 1.6  # [cell] above the floor (where it first sees the floor: the env card, "Heights")
     pitch: float = 0.0  # [deg] downward tilt of the optical axis; the paper's sensor is level
     depth_noise: float = 0.0  # std of multiplicative depth noise (0.01 = 1 % of depth)
     dropout: float = 0.0  # probability that a pixel returns nothing

@@ -249,7 +249,7 @@ class Frontier(_Navigator):
 def floor_view(sensor) -> tuple[float, float]:
     """(near, far) horizontal distances at which a sensor (an ``search_coverage_envs.config.SensorConfig``) sees
     the floor: the lower edge of its vertical field of view meets the floor at ``near``; the
-    depth range ends at ``far`` (max_range, along the ray). Default sensor: about (4.06, 5.0).
+    depth range ends at ``far`` (max_range, along the ray). The default sensor's: the env card, "Heights".
     """
     down = math.radians(sensor.fov[1] / 2 + sensor.pitch)  # the steepest ray, below the horizon
     near = sensor.height / math.tan(down) if down > 0 else math.inf

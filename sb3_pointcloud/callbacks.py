@@ -8,7 +8,7 @@ run killed at any moment, or a full disk, leaves the previous complete pair. It
 saves at the start of the rollout after ``save_freq`` steps, when the model's step count and
 its replay buffer agree:
 
-    python -m sb3_pointcloud train ... -i logs/rainbow/SearchCoverage-v0_1/checkpoint/SearchCoverage-v0.zip
+    python -m sb3_pointcloud train ... -i logs/rainbow/SearchCoverage-v0_1/checkpoint/model.zip
 
 MaskedEvalCallback / MaskedTrialEvalCallback: the zoo's evaluation callbacks, with masks.
 """

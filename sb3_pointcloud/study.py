@@ -44,7 +44,7 @@ import yaml
 from .arch import ArchSpec
 from .io import atomic_write, atomic_write_bytes
 
-# One reduced width for every arch of the study (issue 13): the CPU preset's channels, with a
+# One reduced width for every arch of the study: the CPU preset's channels, with a
 # second block as wide as the first. The paper's widths are embed 64, blocks (128, 256), D 256.
 STUDY_WIDTHS = {"k": 20, "embed_dim": 32, "block_dims": (64, 64), "attn_dim": 64, "egocentric": True}
 JOURNAL_NAME = "journal.log"

@@ -2,7 +2,7 @@
 # Keys are env ids. `policy` must be a string (the zoo reads YAML with safe_load); string
 # policy_kwargs are eval'd by the zoo. Numbers use !!float as in rl-baselines3-zoo.
 
-# CPU preset: the extractor's CPU_PRESET (about 20 learner updates/s on 2 cores, see the
+# CPU preset: the extractor's CPU_PRESET (its learner speed: docs/results.md; see the
 # README), the paper's exploration and Rainbow settings scaled to a CPU budget.
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
