@@ -217,7 +217,9 @@ def run_zoo(command: str, argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    from .credentials import hide_storage_passwords
+
+    argv = hide_storage_passwords(list(sys.argv[1:] if argv is None else argv))
     if argv and argv[0] in ZOO_COMMANDS:
         return run_zoo(argv[0], argv[1:])
     args = build_parser().parse_args(argv)

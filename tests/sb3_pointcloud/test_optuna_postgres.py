@@ -114,3 +114,46 @@ def test_study_on_postgres_reruns_a_killed_workers_grid_point(postgres_url, tmp_
 
     kill_mid_trial_and_rerun(tmp_path, "--storage", postgres_url, "--study-name", "killed",
                              load=lambda: optuna.load_study(study_name="killed", storage=postgres_url))
+
+
+SECRET = "S3cret-Pw-4711"
+
+
+def _with_password(url: str) -> str:
+    return url.replace("postgresql://postgres@", f"postgresql://postgres:{SECRET}@")
+
+
+def _grep_tree(root) -> list[str]:
+    hits = []
+    for folder, _, files in os.walk(root):
+        for f in files:
+            path = os.path.join(folder, f)
+            with open(path, "rb") as fh:
+                if SECRET.encode() in fh.read():
+                    hits.append(path)
+    return hits
+
+
+@pytest.mark.slow
+def test_a_storage_password_is_written_nowhere(postgres_url, tmp_path):
+    """The server trusts every login, so the password is only what a user would have typed: it
+    must not reach a file, a pickle, the console or the database's attributes."""
+    import optuna
+    from test_study import _study
+
+    url = _with_password(postgres_url)
+    optuna.create_study(study_name="pw", storage=postgres_url, direction="maximize")
+    zoo = ["train", "--algo", "masked_dqn", *TINY, "-n", "120", "-optimize", "--n-trials", "1", "--n-jobs", "1",
+           "--sampler", "random", "--pruner", "none", "--storage", url, "--study-name", "pw", "--eval-episodes", "1",
+           "--n-evaluations", "1", "-params", "learning_starts:40", "buffer_size:1000", "--no-optim-plots"]
+    env = {k: v for k, v in os.environ.items() if k != "PGPASSWORD"}
+    for cmd in ([sys.executable, "-m", "sb3_pointcloud", *zoo],
+                _study(tmp_path, "--storage", url, "--study-name", "pwgrid")):
+        done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert SECRET not in done.stdout and SECRET not in done.stderr
+    assert _grep_tree(tmp_path) == []
+    for name in ("pw", "pwgrid"):
+        study = optuna.load_study(study_name=name, storage=postgres_url)
+        attrs = [study.user_attrs, *(t.user_attrs for t in study.trials), *(t.system_attrs for t in study.trials)]
+        assert SECRET not in repr(attrs) and any(t.state.name == "COMPLETE" for t in study.trials)

@@ -51,3 +51,20 @@ def test_atomic_write_keeps_the_old_file_when_the_writer_fails(tmp_path):
     with pytest.raises(OSError, match="disk full"):
         atomic_write(str(path), fail)
     assert path.read_text() == "old" and os.listdir(path.parent) == ["r.json"]
+
+
+def test_storage_passwords_are_redacted_and_moved_to_pgpassword(monkeypatch):
+    import sys
+
+    from sb3_pointcloud.credentials import hide_storage_passwords, redact
+
+    assert redact("a postgresql://u:p:w@h/db b mysql+pymysql://x:y@z/d") == "a postgresql://u:***@h/db b mysql+pymysql://x:***@z/d"
+    assert redact("sqlite:///local.db journal.log") == "sqlite:///local.db journal.log"
+    monkeypatch.delenv("PGPASSWORD", raising=False)
+    monkeypatch.setattr(sys, "argv", ["sb3-pointcloud", "--storage", "postgresql://u:pw1@h/db"])
+    monkeypatch.setattr(sys, "orig_argv", ["python", "-m", "sb3_pointcloud", "--storage", "postgresql://u:pw1@h/db"])
+    out = hide_storage_passwords(["study", "--storage", "postgresql://u:pw1@h/db"])
+    assert out == ["study", "--storage", "postgresql://u@h/db"]
+    assert os.environ["PGPASSWORD"] == "pw1" and "pw1" not in " ".join(sys.argv + sys.orig_argv)
+    with pytest.raises(SystemExit, match="differs from PGPASSWORD"):
+        hide_storage_passwords(["--storage", "postgresql://u:other@h/db"])
