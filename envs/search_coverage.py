@@ -444,6 +444,9 @@ class SearchCoverageEnv(gym.Env):
         xyz[0] = self._agent_xyz()
         xyz[1 : n_map + 1] = to_normalised(pts, self.grid_shape)
         xyz[n_map + 1 :] = to_normalised(trail_pts, self.grid_shape)
+        # A noisy ray (depth_noise) can land past a wall or below the floor: the observation keeps
+        # such points on the Box's boundary, so what the agent acts on is what the replay stores.
+        np.clip(xyz, -1.0, 1.0, out=xyz)
         order = fps_order(xyz)  # order[0] == 0, the agent
         obs[: n + 1, lay.xyz] = xyz[order]
         obs[0, lay.heading] = heading_vector(self._pose[2])

@@ -127,15 +127,16 @@ def test_observations_stay_inside_their_box_for_random_valid_configurations():
     from search_coverage_envs.search_coverage import SearchCoverageEnv
 
     rng = np.random.default_rng(0)
-    for _ in range(12):
+    for _ in range(16):
         kw = {"sensor_resolution": (24, 16), "sensor_height": float(rng.uniform(0.3, 6.5)),
               "sensor_pitch": float(rng.uniform(-20, 60)), "target_height": float(rng.uniform(0.5, 6.5)),
               "wall_height": float(rng.uniform(0.3, 6.5)), "trail": bool(rng.random() < 0.5),
               "time_feature": bool(rng.random() < 0.5), "time_horizon": 20, "max_points": 512,
-              "scene": str(rng.choice(["one_room", "clutter"]))}
+              "scene": str(rng.choice(["one_room", "clutter"])),
+              "depth_noise": float(rng.choice([0.0, 0.05, 0.3])), "dropout": float(rng.choice([0.0, 0.2]))}
         env = SearchCoverageEnv(**kw)
         obs, _ = env.reset(seed=int(rng.integers(1000)))
-        for _ in range(25):
+        for _ in range(25):  # with depth noise too (a noisy ray can land past a wall)
             assert env.observation_space.contains(obs), kw
             obs, _, term, trunc, _ = env.step(int(rng.choice(np.flatnonzero(env.action_masks()))))
             if term or trunc:
