@@ -128,6 +128,8 @@ def _grep_tree(root) -> list[str]:
     for folder, _, files in os.walk(root):
         for f in files:
             path = os.path.join(folder, f)
+            if os.path.islink(path) or not os.path.isfile(path):  # the checkpoint link: its target is walked
+                continue
             with open(path, "rb") as fh:
                 if SECRET.encode() in fh.read():
                     hits.append(path)
