@@ -100,6 +100,67 @@ def study_config(args) -> dict:
     }
 
 
+def check_worker_args(args) -> None:
+    """The worker's own settings: positive heartbeats, grace periods and trial counts."""
+    for name, low in (("heartbeat", 1), ("grace_period", 1), ("max_retry", 0)):
+        if getattr(args, name) < low:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= {low}, got {getattr(args, name)}")
+    if args.grace_period <= args.heartbeat:
+        raise ValueError(f"--grace-period ({args.grace_period} s) must exceed --heartbeat ({args.heartbeat} s), or "
+                         "a live trial would be taken for a dead one")
+    if args.n_trials is not None and args.n_trials < 1:
+        raise ValueError(f"--n-trials must be >= 1, got {args.n_trials}")
+
+
+def check_study_config(config: dict) -> None:
+    """Build the env and the model of every arch and factor value once, so that a typo (an algo,
+    an env id or kwarg, a factor, a width) is a clear error before the settings are stored."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import search_coverage_envs  # noqa: F401  (registers the ids)
+
+    from .algorithms import ALGORITHMS
+    from .zoo import config_kwargs, config_section
+
+    if config["algo"] not in ALGORITHMS:
+        raise ValueError(f"--algo must be one of {sorted(ALGORITHMS)}, got {config['algo']!r}")
+    section = config_section(config["algo"], config["env"])
+    env_kwargs = {**(section.get("env_kwargs") or {}), **config["env_kwargs"]}
+    try:
+        env = gym.make(config["env"], **env_kwargs)
+    except Exception as err:  # noqa: BLE001 - any failure to build is the user's setting
+        raise ValueError(f"--env {config['env']!r} with --env-kwargs {config['env_kwargs']}: {err}") from None
+    vec = DummyVecEnv([lambda: env])
+    cls = ALGORITHMS[config["algo"]]
+    choices = [{}] + [{name: v} for name, values in config["factors"].items() for v in values]
+    try:
+        for arch in config["archs"]:
+            for factor in choices[: 1 if arch != config["archs"][0] else None]:
+                pk = _policy_kwargs(section, config, arch)
+                cls(section["policy"], vec, buffer_size=1, learning_starts=0, policy_kwargs=pk,
+                    replay_buffer_kwargs=config_kwargs(section, "replay_buffer_kwargs"), **factor)
+    except (TypeError, ValueError) as err:
+        where = f"arch {arch}" + (f", --factor {next(iter(factor))}={next(iter(factor.values()))!r}" if factor else "")
+        raise ValueError(f"{where}, --widths {config['widths']}: {err}") from None
+    finally:
+        vec.close()
+
+
+def _policy_kwargs(section: dict, config: dict, arch: str) -> dict:
+    """The shipped config's policy_kwargs with the study's widths and ``arch`` in the extractor."""
+    from .zoo import config_kwargs
+
+    pk = config_kwargs(section, "policy_kwargs")
+    fe = dict(pk.get("features_extractor_kwargs", {}))
+    fe.update({k: tuple(v) if isinstance(v, list) else v for k, v in config["widths"].items()})
+    spec = ArchSpec.parse(arch)
+    fe["arch"] = str(spec)
+    fe["block_dims"] = tuple(fe.get("block_dims", ()))[: max(len(spec.blocks), 1)]
+    pk["features_extractor_kwargs"] = fe
+    return pk
+
+
 def _parse_env_kwargs(items) -> dict:
     from .experiment import parse_kwargs
 
@@ -277,17 +338,10 @@ def fail_stale_journal_trials(study, study_dir: str, grace: int, max_retry: int)
 def _trial_config(config: dict, params: dict, run_dir: str) -> str:
     """The zoo config of one grid point: ours for algo/env, the arch and widths in the
     extractor, the study's budget, checkpoints in ``run_dir/checkpoint``."""
-    from .zoo import config_kwargs, config_section
+    from .zoo import config_section
 
     section = config_section(config["algo"], config["env"])
-    pk = config_kwargs(section, "policy_kwargs")
-    fe = dict(pk.get("features_extractor_kwargs", {}))
-    fe.update({k: tuple(v) if isinstance(v, list) else v for k, v in config["widths"].items()})
-    fe["arch"] = str(ArchSpec.parse(params["arch"]))
-    spec = ArchSpec.parse(params["arch"])
-    fe["block_dims"] = tuple(fe.get("block_dims", ()))[: max(len(spec.blocks), 1)]
-    pk["features_extractor_kwargs"] = fe
-    section["policy_kwargs"] = repr(pk)
+    section["policy_kwargs"] = repr(_policy_kwargs(section, config, params["arch"]))
     section["n_timesteps"] = config["n_timesteps"]
     section["env_kwargs"] = {**(section.get("env_kwargs") or {}), **config["env_kwargs"]}
     save_freq = max(config["n_timesteps"] // 4, 1)
@@ -406,7 +460,9 @@ def run_worker(args) -> int:
     """Create or join the study, then run grid points until the grid is done (or ``--n-trials``)."""
     import optuna
     try:
+        check_worker_args(args)
         config = study_config(args)
+        check_study_config(config)
     except ValueError as err:
         raise SystemExit(str(err)) from None
     os.makedirs(args.study_dir, exist_ok=True)

@@ -249,3 +249,29 @@ def test_report_verdicts_on_hand_made_runs():
     assert report["archs"]["Cs32h1"]["train_cpu_minutes_per_run"] == pytest.approx(2.0)  # only seed 0 recorded it
     assert report["archs"]["Cs32h8"]["train_cpu_minutes_per_run"] is None
     assert "| Cs32h8 | 3 |" in sr.markdown(report)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--algo", "nosuch"], r"--algo must be one of \['masked_dqn', 'masked_qrdqn', 'rainbow'\], got 'nosuch'"),
+    (["--env", "NoSuchEnv-v0"], "no section for env 'NoSuchEnv-v0'"),
+    (["--env-kwargs", "sensor_resolution:(40,24)", "max_points:256", "n_targets:-1"], "--env 'SearchCoverage-v0' with --env-kwargs"),
+    (["--env-kwargs", "sensor_resolution:(40,24)", "max_points:256", "colour:1"], "--env-kwargs"),
+    (["--factor", "gamma="], "--factor gamma=''"),
+    (["--factor", "no_such_hyperparameter=1,2"], "--factor no_such_hyperparameter=1"),
+    (["--widths", '{"k": 0}'], "--widths"),
+    (["--grace-period", "-1"], "--grace-period must be >= 1, got -1"),
+    (["--heartbeat", "0"], "--heartbeat must be >= 1"),
+    (["--heartbeat", "60", "--grace-period", "30"], r"--grace-period \(30 s\) must exceed --heartbeat \(60 s\)"),
+    (["--max-retry", "-2"], "--max-retry must be >= 0"),
+    (["--n-trials", "0"], "--n-trials must be >= 1"),
+])
+def test_a_typo_is_refused_before_the_study_stores_its_settings(tmp_path, extra, message):
+    import re
+
+    from sb3_pointcloud.cli import main
+
+    cmd = _study(tmp_path, *extra)[3:]  # the argv after `python -m sb3_pointcloud`
+    with pytest.raises(SystemExit) as exc:
+        main(cmd)
+    assert re.search(message, str(exc.value)), str(exc.value)
+    assert not os.path.exists(tmp_path / "study" / "journal.log")  # nothing stored: the fixed command runs
