@@ -31,6 +31,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from search_coverage_envs.contract import ACTION_MASK_KEY, ObsLayout
 
+from .checks import check_bool, check_number
+
 _Q = 32767.0
 GAIN_LABELS = (None, "reward", "peek")
 
@@ -362,8 +364,16 @@ class PointCloudReplayBuffer(ReplayBuffer):
             raise ValueError("optimize_memory_usage is not supported: compress=True already packs observations")
         if not isinstance(action_space, spaces.Discrete):
             raise ValueError(f"PointCloudReplayBuffer needs a Discrete action space, got {action_space}")
-        if n_steps < 1:
-            raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+        check_number("n_steps", n_steps, 1, integer=True)
+        check_number("buffer_size", buffer_size, 1, integer=True)
+        check_number("gamma", gamma, 0.0, 1.0)
+        check_bool("prioritized", prioritized)
+        check_number("alpha", alpha, 0.0)
+        check_number("beta", beta, 0.0, 1.0)
+        check_number("beta_final", beta_final, 0.0, 1.0)
+        check_number("priority_eps", priority_eps, 0.0, low_open=True)
+        check_number("side_store_size", side_store_size, 1, integer=True, allow_none=True)
+        check_bool("handle_timeout_termination", handle_timeout_termination)
         if side_fraction is not None and not 0.0 <= side_fraction <= 1.0:
             raise ValueError(f"side_fraction must be None or lie in [0, 1], got {side_fraction}")
         if gain_labels not in GAIN_LABELS:

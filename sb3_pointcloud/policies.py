@@ -18,6 +18,7 @@ from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtr
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
+from .checks import check_number
 from .extractor import NeighbourCache, PointCloudExtractor
 
 DEFAULT_NET_ARCH = [256]
@@ -138,8 +139,9 @@ class C51Network(QNetwork):
         if not isinstance(aux_gain, bool):
             raise ValueError(f"aux_gain must be True or False, got {aux_gain!r}")
         self.aux_gain = aux_gain
-        if n_atoms < 2:
-            raise ValueError(f"n_atoms must be >= 2, got {n_atoms}")
+        check_number("n_atoms", n_atoms, 2, integer=True)
+        check_number("v_min", v_min)
+        check_number("v_max", v_max)
         if not v_max > v_min:
             raise ValueError(f"v_max must exceed v_min, got v_min={v_min}, v_max={v_max}")
         self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, float(v_min), float(v_max), spectral_norm

@@ -16,6 +16,7 @@ import numpy as np
 import torch as th
 
 from ..buffers import PointCloudReplayBuffer
+from ..checks import check_algorithm_kwargs, check_bool, check_number
 from ..masks import env_masks, validate_masks
 
 # The episode statistics logged by default (SearchCoverageEnv's info keys; absent keys are skipped).
@@ -252,8 +253,14 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
     def __init__(self, policy, env, *args, n_steps: int = 3, prioritized: bool = False, double_q: bool | None = None,
                  masked_targets: bool = True, replay_buffer_kwargs: dict | None = None, gamma: float = 0.99,
                  collision_reward=None, episode_info_keys=EPISODE_INFO_KEYS, **kwargs) -> None:
-        self.double_q = self.default_double_q if double_q is None else bool(double_q)
-        self.masked_targets = bool(masked_targets)
+        check_number("n_steps", n_steps, 1, integer=True)
+        check_bool("prioritized", prioritized)
+        check_bool("masked_targets", masked_targets)
+        if double_q is not None:
+            check_bool("double_q", double_q)
+        check_algorithm_kwargs({"gamma": gamma, **kwargs})
+        self.double_q = self.default_double_q if double_q is None else double_q
+        self.masked_targets = masked_targets
         if kwargs.pop("replay_buffer_class", None) not in (None, PointCloudReplayBuffer):
             raise ValueError(f"{type(self).__name__} uses PointCloudReplayBuffer (it keeps illegal transitions apart)")
         rb_kwargs = {"n_steps": n_steps, "gamma": gamma, "prioritized": prioritized,
@@ -292,6 +299,30 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
             return next_q
         masks = masks.to(next_q.device) | ~masks.any(dim=1, keepdim=True)  # a row with no legal action: all
         return next_q.masked_fill(~masks, th.finfo(next_q.dtype).min)
+
+    def load_replay_buffer(self, path, truncate_last_traj: bool = True) -> None:
+        """SB3's ``load_replay_buffer``, refusing a buffer that does not fit this model: another
+        buffer class, observation layout, number of envs, or prioritized where this model is not
+        (or the reverse). The error says what differs; the model keeps its own buffer."""
+        previous = self.replay_buffer
+        super().load_replay_buffer(path, truncate_last_traj)
+        loaded = self.replay_buffer
+        want_per = bool(self.replay_buffer_kwargs.get("prioritized", False))
+        problems = []
+        if not isinstance(loaded, PointCloudReplayBuffer):
+            problems.append(f"it is a {type(loaded).__name__}, not a PointCloudReplayBuffer")
+        else:
+            if getattr(loaded.observation_space, "shape", None) != self.observation_space.shape:
+                problems.append(f"its observations have shape {loaded.observation_space.shape}, the model's "
+                                f"{self.observation_space.shape}")
+            if loaded.n_envs != self.n_envs:
+                problems.append(f"it holds {loaded.n_envs} envs, the model runs {self.n_envs}")
+            if loaded.prioritized != want_per:
+                problems.append(f"it is {'' if loaded.prioritized else 'not '}prioritized, the model's buffer "
+                                f"is{'' if want_per else ' not'}")
+        if problems:
+            self.replay_buffer = previous
+            raise ValueError(f"replay buffer {str(path)!r} does not fit this model: {'; '.join(problems)}")
 
     def _excluded_save_params(self) -> list[str]:
         # A callable collision reward may close over an env (and its open files): not saved.

@@ -284,3 +284,78 @@ def test_masked_predict_casts_observations_as_sb3_does_and_refuses_nan(algo):
         model.predict(bad, action_masks=masks)
     with pytest.raises(ValueError, match="[Oo]bservation"):
         model.predict(obs[:, :5], action_masks=masks)
+
+
+def _tiny_model(algo="Rainbow", n_envs=1, **kw):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import sb3_pointcloud
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    env_kw = {"sensor_resolution": (40, 24), "max_points": 192, **kw.pop("env_kw", {})}
+    env = make_vec_env(lambda: sb3_pointcloud.CollisionFreeWrapper(SearchCoverageEnv(**env_kw)), n_envs=n_envs)
+    kw.setdefault("buffer_size", 50)
+    return getattr(sb3_pointcloud, algo)("PointCloudPolicy", env, policy_kwargs={
+        "features_extractor_kwargs": {"arch": "Cs8h1", "k": 4}, "net_arch": [8]}, **kw)
+
+
+@pytest.mark.parametrize("other, message", [
+    ({"env_kw": {"trail": True, "trail_points": 8}}, "its observations have shape"),
+    ({"n_envs": 2}, "it holds 2 envs, the model runs 1"),
+    ({"algo": "MaskedDQN", "prioritized": True}, "it is prioritized, the model's buffer is not"),
+])
+def test_a_replay_buffer_that_does_not_fit_is_refused_at_load(tmp_path, other, message):
+    source = _tiny_model(**{"algo": "MaskedDQN", **other})
+    source.save_replay_buffer(tmp_path / "rb.pkl")
+    model = _tiny_model("MaskedDQN")
+    own = model.replay_buffer
+    with pytest.raises(ValueError, match=message):
+        model.load_replay_buffer(tmp_path / "rb.pkl")
+    assert model.replay_buffer is own
+    fitting = _tiny_model("MaskedDQN")
+    fitting.save_replay_buffer(tmp_path / "ok.pkl")
+    model.load_replay_buffer(tmp_path / "ok.pkl")  # the same settings load
+
+
+HYPER_CASES = [
+    ({"buffer_size": 0}, "buffer_size must be >= 1, got 0"),
+    ({"buffer_size": -5}, "buffer_size must be >= 1"),
+    ({"gamma": 1.5}, r"gamma must be <= 1.0, got 1.5"),
+    ({"gamma": float("nan")}, "gamma must be a finite number"),
+    ({"learning_rate": 0.0}, "learning_rate must be > 0.0"),
+    ({"learning_rate": float("inf")}, "learning_rate must be a finite number"),
+    ({"prioritized": "no"}, "prioritized must be True or False, got 'no'"),
+    ({"masked_targets": None}, "masked_targets must be True or False, got None"),
+    ({"double_q": 1}, "double_q must be True or False"),
+    ({"batch_size": 0}, "batch_size must be >= 1, got 0"),
+    ({"n_steps": 0}, "n_steps must be >= 1"),
+    ({"n_steps": 2.5}, "n_steps must be a whole number"),
+    ({"target_update_interval": 0}, "target_update_interval must be >= 1"),
+    ({"exploration_final_eps": -0.1}, "exploration_final_eps must be >= 0.0"),
+    ({"learning_starts": -1}, "learning_starts must be >= 0"),
+    ({"train_freq": 0}, "train_freq must be >= 1"),
+    ({"gradient_steps": 0}, "gradient_steps must be >= 1"),
+    ({"max_grad_norm": 0.0}, "max_grad_norm must be > 0.0"),
+    ({"replay_buffer_kwargs": {"side_store_size": 0}}, "side_store_size must be >= 1, got 0"),
+    ({"replay_buffer_kwargs": {"alpha": -1.0}}, "alpha must be >= 0.0"),
+    ({"replay_buffer_kwargs": {"beta": 2.0}}, "beta must be <= 1.0"),
+    ({"replay_buffer_kwargs": {"handle_timeout_termination": "false"}}, "handle_timeout_termination must be True or False"),
+    ({"policy_kwargs": {"v_max": float("inf"), "features_extractor_kwargs": {"arch": "Cs8h1", "k": 4}}}, "v_max must be a finite"),
+    ({"policy_kwargs": {"n_atoms": 1.5, "features_extractor_kwargs": {"arch": "Cs8h1", "k": 4}}}, "n_atoms must be a whole"),
+]
+
+
+@pytest.mark.parametrize("kw, message", HYPER_CASES, ids=[str(k) for k, _ in HYPER_CASES])
+def test_bad_hyperparameters_are_refused_with_their_name(kw, message):
+    with pytest.raises(ValueError, match=message):
+        if "policy_kwargs" in kw:
+            from stable_baselines3.common.env_util import make_vec_env
+
+            import sb3_pointcloud
+            from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+            env = make_vec_env(lambda: sb3_pointcloud.CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(40, 24),
+                                                                                                max_points=192)))
+            sb3_pointcloud.Rainbow("PointCloudPolicy", env, buffer_size=50, **kw)
+        else:
+            _tiny_model(**kw)
