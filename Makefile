@@ -37,7 +37,7 @@ bench: $(STAMP)
 # test-time loop breaker's rows (results/main_seeds_break_loops).
 SEEDS ?= 0 1 2
 SEED_ZIPS = $(foreach s,$(SEEDS),logs/main_seeds/seed$(s).zip)
-EVAL      = $(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100
+EVAL      = $(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100 --overwrite
 # The seeds train side by side (one thread each: small tensors gain little from a second one).
 train: $(STAMP)
 	mkdir -p logs

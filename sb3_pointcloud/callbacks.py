@@ -15,6 +15,7 @@ MaskedEvalCallback / MaskedTrialEvalCallback: the zoo's evaluation callbacks, wi
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import shutil
@@ -82,7 +83,8 @@ class ResumableCheckpoint(BaseCallback):
             os.symlink(os.path.basename(link) + "-legacy", link)
         target = f"{link}-{self.num_timesteps}-{time.time_ns()}"  # never the folder in use
         tmp = f"{target}.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
+        for stale in glob.glob(f"{glob.escape(link)}-*.tmp"):  # left by a kill during an earlier save
+            shutil.rmtree(stale, ignore_errors=True)
         os.makedirs(tmp)
         try:
             self.model.save(os.path.join(tmp, f"{self.name}.zip"))

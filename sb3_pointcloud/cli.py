@@ -20,12 +20,16 @@ import os
 import sys
 
 from .experiment import check_key_values, make_env, option, parse_kwargs, train
+from .io import staged_folder
 
 
-def check_out_dir(flag: str, path: str) -> None:
-    """Refuse an output folder that is a file or cannot be made, before any work starts."""
+def check_out_dir(flag: str, path: str, overwrite: bool | None = None) -> None:
+    """Refuse an output folder that is a file or cannot be made, before any work starts; with
+    ``overwrite=False``, also one that already holds files."""
     if os.path.exists(path) and not os.path.isdir(path):
         raise SystemExit(f"{flag} {path!r} is a file; it must be a folder (it gets several files)")
+    if overwrite is False and os.path.isdir(path) and os.listdir(path):
+        raise SystemExit(f"{flag} {path!r} already holds results; pass --overwrite to replace them")
     try:
         os.makedirs(path, exist_ok=True)
     except OSError as err:
@@ -60,7 +64,7 @@ def cmd_evaluate(args) -> int:
 
     if not 0.0 <= args.epsilon <= 1.0:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
-    check_out_dir("--out", args.out)
+    check_out_dir("--out", args.out, overwrite=args.overwrite)
     env_kwargs = parse_kwargs(args.env_kwargs)
     try:
         labels = agent_labels(args.agents)
@@ -84,7 +88,8 @@ def cmd_evaluate(args) -> int:
             runs[label] = run_agent(agent, env, args.episodes, args.steps, seed=args.seed, progress=bar)
     meta = {"env": args.env, "env_kwargs": env_kwargs, "episodes": args.episodes, "steps": args.steps,
             "epsilon": args.epsilon, "break_loops": args.break_loops}
-    summary = write_results(runs, args.out, args.seed, meta)
+    with staged_folder(args.out) as stage:  # the new results replace the old ones whole
+        summary = write_results(runs, stage, args.seed, meta)
     print(f"{'agent':24s} {'points@' + str(args.steps):>16s} {'IQM':>8s} {'AUC':>14s} {'1st target':>10s} {'coll':>5s}")
     for name, s in summary["agents"].items():
         fp, auc, ft = s["final_points"], s["auc"], s["time_to_first_target"]["mean"]
@@ -110,7 +115,7 @@ def cmd_record_episode(args) -> int:
     from .evaluation import load_agent, record_episode
     from .plots import plot_episode, write_gif, write_ply
 
-    check_out_dir("--out", args.out)
+    check_out_dir("--out", args.out, overwrite=args.overwrite)
     kwargs = agent_env_kwargs(args.agent, parse_kwargs(args.env_kwargs), args.steps)
     env = make_env(args.env, {**kwargs, "render_mode": "rgb_array"}, args.steps)
     try:
@@ -120,10 +125,10 @@ def cmd_record_episode(args) -> int:
     frames, info = record_episode(agent, env, args.steps, args.seed, render=True)
     images = [f.pop("image") for f in frames]
     grid = frames[0]["grid_shape"]
-    os.makedirs(args.out, exist_ok=True)
-    plot_episode(frames, os.path.join(args.out, "trajectory.png"))
-    write_gif(images, os.path.join(args.out, "episode.gif"))
-    n = write_ply(frames[-1]["obs"], grid, os.path.join(args.out, "cloud.ply"))
+    with staged_folder(args.out) as stage:
+        plot_episode(frames, os.path.join(stage, "trajectory.png"))
+        write_gif(images, os.path.join(stage, "episode.gif"))
+        n = write_ply(frames[-1]["obs"], grid, os.path.join(stage, "cloud.ply"))
     print(json.dumps({"steps": len(frames) - 1, "points": n, "targets_found": info["targets_found"],
                       "floor_found": info["floor_found"], "out": args.out}))
     return 0
@@ -152,6 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="model agents remember the actions they took at each observation of the episode and, "
                         "at a repeated one, take their best least-tried legal action (deterministic)")
     e.add_argument("--no-progress", action="store_true")
+    e.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     e.set_defaults(func=cmd_evaluate)
 
     t = sub.add_parser("plot-training", help="learning curves (paper's EMA 0.99 / 0.997) from monitor logs")
@@ -168,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--steps", type=int, default=100, help="episode length")
     r.add_argument("--seed", type=int, default=0, help="the layout: reset(seed=SEED), as the protocol's episode SEED")
     r.add_argument("--out", default="results/episode", help="folder for trajectory.png, episode.gif, cloud.ply")
+    r.add_argument("--overwrite", action="store_true", help="replace the files already in --out")
     r.set_defaults(func=cmd_record_episode)
 
     from . import study, study_report

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 
 def atomic_write(path: str, write: Callable) -> None:
@@ -37,3 +40,26 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
         if os.path.exists(tmp):
             os.remove(tmp)
         raise
+
+
+@contextmanager
+def staged_folder(path: str) -> Iterator[str]:
+    """A new folder beside ``path`` to write a result set into; on success it replaces ``path`` (the
+    old one, if any, moved aside and then removed), on failure it is removed and ``path`` is left as
+    it was. So a reader never meets new files beside old ones, even after a full disk."""
+    path = os.path.normpath(path)
+    parent = os.path.dirname(os.path.abspath(path))
+    os.makedirs(parent, exist_ok=True)
+    stage = tempfile.mkdtemp(dir=parent, prefix=f".{os.path.basename(path)}.tmp-")
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    old = None
+    if os.path.exists(path):
+        old = os.path.join(parent, f".{os.path.basename(path)}.old-{time.time_ns()}")
+        os.replace(path, old)
+    os.replace(stage, path)
+    if old:
+        shutil.rmtree(old, ignore_errors=True)

@@ -26,5 +26,5 @@ out=results/baselines_$SCENE/rainbow_seed$SEED
 label=logs/scene_agents/${SCENE}_rainbow_seed$SEED.zip  # a short, distinct agent label
 cp "$dir/$ENV_ID.zip" "$label"
 OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud evaluate --agents "$label" --env "$ENV_ID" \
-    --episodes "$EPISODES" --steps 100 --seed 0 --out "$out" --no-progress
+    --episodes "$EPISODES" --steps 100 --seed 0 --out "$out" --no-progress --overwrite
 $PY scripts/scene_table.py "results/baselines_$SCENE"

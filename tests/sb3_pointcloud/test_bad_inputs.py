@@ -1,5 +1,6 @@
 """Bad inputs get a clear error that names the argument: a table, so none quietly reopens."""
 
+import os
 import re
 import subprocess
 import sys
@@ -359,3 +360,17 @@ def test_bad_hyperparameters_are_refused_with_their_name(kw, message):
             sb3_pointcloud.Rainbow("PointCloudPolicy", env, buffer_size=50, **kw)
         else:
             _tiny_model(**kw)
+
+
+def test_a_checkpoint_save_removes_the_tmp_folders_a_killed_save_left(tmp_path):
+    from sb3_pointcloud.callbacks import ResumableCheckpoint
+
+    model = _tiny_model("MaskedDQN")
+    cb = ResumableCheckpoint(save_freq=10, save_path=str(tmp_path / "checkpoint"))
+    cb.init_callback(model)
+    stale = tmp_path / "checkpoint-40-123.tmp"
+    stale.mkdir()
+    (stale / "model.zip").write_bytes(b"half a zip")
+    path = cb.save()
+    assert not stale.exists() and os.path.isfile(path)
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")) == []

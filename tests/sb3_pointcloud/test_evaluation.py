@@ -2,6 +2,7 @@
 
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
@@ -221,3 +222,38 @@ def test_iqm_ci_leaves_numpys_global_generator_alone():
     iqm_ci(np.arange(20.0), reps=50)
     np.testing.assert_array_equal(np.random.random(3), expected)
     assert iqm_ci(np.arange(20.0), reps=50) == iqm_ci(np.arange(20.0), reps=50)
+
+
+def test_evaluate_refuses_to_overwrite_results_unless_told_and_replaces_them_whole(tmp_path):
+    out = tmp_path / "ev"
+    args = ["evaluate", "--agents", "random", "--episodes", "1", "--steps", "3", "--out", str(out), "--no-progress",
+            "--env-kwargs", *ENV_KW]
+    main(args)
+    first = (out / "summary.json").read_text()
+    (out / "stray.txt").write_text("from an older run")
+    with pytest.raises(SystemExit, match="already holds results; pass --overwrite"):
+        main(args)
+    assert (out / "summary.json").read_text() == first
+    main([*args, "--overwrite", "--seed", "5"])
+    assert sorted(os.listdir(out)) == ["comparison.png", "episodes.csv", "summary.json"]  # the old set is gone whole
+    assert json.loads((out / "summary.json").read_text())["meta"]["seed"] == 5
+    assert not [f for f in os.listdir(tmp_path) if f.startswith(".ev.")]  # no staging folder left
+
+
+def test_a_failed_evaluation_leaves_the_previous_results(tmp_path, monkeypatch):
+    from sb3_pointcloud import evaluation
+
+    out = tmp_path / "ev"
+    args = ["evaluate", "--agents", "random", "--episodes", "1", "--steps", "3", "--out", str(out), "--no-progress",
+            "--env-kwargs", *ENV_KW]
+    main(args)
+    before = {f: (out / f).read_bytes() for f in os.listdir(out)}
+
+    def full_disk(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(evaluation, "plot_comparison", full_disk, raising=False)
+    monkeypatch.setattr("sb3_pointcloud.plots.plot_comparison", full_disk)
+    with pytest.raises(OSError):
+        main([*args, "--overwrite"])
+    assert {f: (out / f).read_bytes() for f in os.listdir(out)} == before
