@@ -137,7 +137,8 @@ def cmd_record_episode(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sb3-pointcloud", description="Point-cloud RL for active search and coverage",
-        epilog="train, enjoy and record-video are rl_zoo3's commands: sb3-pointcloud train --help lists their flags",
+        epilog="train, enjoy and record-video are rl_zoo3's commands: sb3-pointcloud train --help lists their flags. "
+               "--debug (with any command) shows the traceback of an error instead of its one line",
     )
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -224,9 +225,23 @@ def run_zoo(command: str, argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .credentials import hide_storage_passwords
+    """The CLI. A ``ValueError`` or ``OSError`` (a bad value, a missing or unwritable file) ends it
+    with one line that names the command, no traceback; ``--debug`` (anywhere) shows the traceback."""
+    from .credentials import hide_storage_passwords, redact
 
     argv = hide_storage_passwords(list(sys.argv[1:] if argv is None else argv))
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
+    try:
+        return _dispatch(argv)
+    except (ValueError, OSError) as err:
+        if debug:
+            raise
+        command = argv[0] if argv else "sb3-pointcloud"
+        raise SystemExit(f"sb3-pointcloud {command}: error: {redact(str(err))} (--debug shows the traceback)") from None
+
+
+def _dispatch(argv: list[str]) -> int:
     if argv and argv[0] in ZOO_COMMANDS:
         return run_zoo(argv[0], argv[1:])
     args = build_parser().parse_args(argv)

@@ -374,3 +374,15 @@ def test_a_checkpoint_save_removes_the_tmp_folders_a_killed_save_left(tmp_path):
     path = cb.save()
     assert not stale.exists() and os.path.isfile(path)
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")) == []
+
+
+@pytest.mark.parametrize("args, message", [
+    (["evaluate", "--agents", "greedy", "--episodes", "1", "--steps", "1", "--env-kwargs", "max_points:5"],
+     "max_points"),
+    (["record-episode", "--agent", "greedy", "--steps", "2", "--env-kwargs", "sensor_fov:(0,0)"], "sensor_fov"),
+])
+def test_the_cli_prints_one_line_not_a_traceback(args, message, tmp_path):
+    out = _cli(*args, cwd=tmp_path)
+    assert out.returncode != 0 and message in out.stderr, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr and "error:" in out.stderr
+    assert "Traceback" in _cli(*args, "--debug", cwd=tmp_path).stderr

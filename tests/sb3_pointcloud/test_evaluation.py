@@ -254,6 +254,8 @@ def test_a_failed_evaluation_leaves_the_previous_results(tmp_path, monkeypatch):
 
     monkeypatch.setattr(evaluation, "plot_comparison", full_disk, raising=False)
     monkeypatch.setattr("sb3_pointcloud.plots.plot_comparison", full_disk)
-    with pytest.raises(OSError):
+    with pytest.raises(SystemExit, match="No space left on device"):  # one line, no traceback
         main([*args, "--overwrite"])
+    with pytest.raises(OSError):  # --debug: the exception itself
+        main([*args, "--overwrite", "--debug"])
     assert {f: (out / f).read_bytes() for f in os.listdir(out)} == before
