@@ -1,0 +1,129 @@
+"""Issue 23's ablation report: each variant over its training seeds, against greedy and lookahead-2
+on the same layouts (1000-1029, not the protocol's), with the CPU time of each training run.
+
+    python scripts/cloud_report.py results/cloud_ablation     # report.md, report.json, cpu_curve.png
+
+Reads ``<variant>/seed<S>/eval/episodes.csv`` (plain play: masked, deterministic), ``cpu.txt``
+(user, system and wall seconds of the training process, one line per process of a resumed run)
+and ``evaluations_cpu.json`` (the training run's own masked evaluations, 5 episodes each, against
+its process CPU time), and ``baselines/episodes.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import sys
+
+import numpy as np
+from main_report import load
+
+from sb3_pointcloud import stats
+from sb3_pointcloud.io import atomic_write
+
+SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward labels",
+           "peek": "TD + simulator labels (peek)", "peek_term": "TD + simulator labels (peek)",
+           "nstep10_peek": "TD + simulator labels (peek)"}
+DESCRIPTION = {"base": "the shipped config (time limits bootstrap)", "term": "time limits as terminals",
+               "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
+               "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
+
+
+def cpu_seconds(path: str) -> float:
+    rows = [line.split() for line in open(path) if line.strip()]
+    return sum(float(u) + float(s) for u, s, *_ in rows)
+
+
+def collect(root: str) -> dict:
+    out = {}
+    for seed_dir in sorted(glob.glob(os.path.join(root, "*", "seed*"))):
+        summary = os.path.join(seed_dir, "eval", "episodes.csv")
+        if not os.path.exists(summary) or not os.path.exists(os.path.join(seed_dir, "cpu.txt")):
+            continue
+        variant, seed = os.path.basename(os.path.dirname(seed_dir)), int(os.path.basename(seed_dir)[4:])
+        (run,) = load(os.path.join(seed_dir, "eval")).values()
+        curve_path = os.path.join(seed_dir, "evaluations_cpu.json")
+        curve = json.load(open(curve_path)) if os.path.exists(curve_path) else []
+        out.setdefault(variant, {})[seed] = {**run, "cpu_s": cpu_seconds(os.path.join(seed_dir, "cpu.txt")),
+                                             "curve": curve}
+    return out
+
+
+def cpu_to_reach(curve: list[dict], level: float) -> float | None:
+    """CPU minutes at the first training evaluation whose mean reaches ``level`` (None: never)."""
+    for row in curve:
+        if row["mean_reward"] >= level:
+            return row["cpu_seconds"] / 60
+    return None
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("root", nargs="?", default="results/cloud_ablation")
+    a = p.parse_args()
+    base = load(os.path.join(a.root, "baselines"))
+    greedy, la2 = base["greedy"], base["lookahead-2"]
+    runs = collect(a.root)
+    report, lines = {}, [
+        f"Layouts 1000-1029 (30 x 100 steps), plain play. Greedy {greedy['final'].mean():.1f} at step 100, area "
+        f"{greedy['auc'].mean():.1f}; lookahead-2 {la2['final'].mean():.1f}, area {la2['auc'].mean():.1f}.",
+        "",
+        "| variant | signals | seeds | step 100 per seed | mean | IQM [95 % CI] | area per seed | mean area | "
+        "P(> greedy) step 100 / area | CPU min per seed | CPU min to greedy's level (training evals) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for variant in sorted(runs, key=lambda v: list(DESCRIPTION).index(v) if v in DESCRIPTION else 99):
+        seeds = runs[variant]
+        order = sorted(seeds)
+        finals = np.stack([seeds[s]["final"] for s in order])  # (runs, layouts)
+        aucs = np.stack([seeds[s]["auc"] for s in order])
+        iqm = stats.iqm(finals)
+        poi_f = stats.probability_of_improvement(finals, greedy["final"][None])[0]
+        poi_a = stats.probability_of_improvement(aucs, greedy["auc"][None])[0]
+        cpu = [seeds[s]["cpu_s"] / 60 for s in order]
+        reach = [cpu_to_reach(seeds[s]["curve"], float(greedy["final"].mean())) for s in order]
+        report[variant] = {"seeds": order, "final_per_seed": finals.mean(1).round(2).tolist(),
+                           "auc_per_seed": aucs.mean(1).round(2).tolist(), "final_iqm": [round(v, 2) for v in iqm],
+                           "p_improvement_final": round(poi_f, 3), "p_improvement_auc": round(poi_a, 3),
+                           "cpu_minutes": [round(c, 1) for c in cpu],
+                           "cpu_minutes_to_greedy_level": [None if r is None else round(r, 1) for r in reach]}
+        fmt = lambda xs: ", ".join(f"{x:.1f}" for x in xs)  # noqa: E731
+        lines.append(
+            f"| {variant}: {DESCRIPTION.get(variant, '')} | {SIGNALS.get(variant, '?')} | {len(order)} | "
+            f"{fmt(finals.mean(1))} | {finals.mean():.1f} | {iqm[0]:.1f} [{iqm[1]:.1f}, {iqm[2]:.1f}] | "
+            f"{fmt(aucs.mean(1))} | {aucs.mean():.1f} | {poi_f:.2f} / {poi_a:.2f} | {fmt(cpu)} | "
+            f"{', '.join('never' if r is None else f'{r:.1f}' for r in reach)} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    atomic_write(os.path.join(a.root, "report.md"), lambda f: f.write(text))
+    atomic_write(os.path.join(a.root, "report.json"), lambda f: json.dump(report, f, indent=1))
+    plot_curves(runs, float(greedy["final"].mean()), os.path.join(a.root, "cpu_curve.png"))
+    return 0
+
+
+def plot_curves(runs: dict, greedy_level: float, path: str) -> None:
+    from sb3_pointcloud.plots import _plt
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4), dpi=110)
+    colours = {"base": "#555555", "term": "#8c564b", "peek": "#1f77b4", "peek_term": "#d62728", "reward": "#2ca02c"}
+    for variant, seeds in runs.items():
+        for k, s in enumerate(sorted(seeds)):
+            c = seeds[s]["curve"]
+            if c:
+                ax.plot([r["cpu_seconds"] / 60 for r in c], [r["mean_reward"] for r in c], color=colours.get(variant),
+                        alpha=0.8, label=variant if k == 0 else None, marker=".")
+    ax.axhline(greedy_level, color="black", linestyle="--", linewidth=1, label="greedy (layouts 1000-1029)")
+    ax.set_xlabel("training CPU minutes (user + system)")
+    ax.set_ylabel("masked evaluation during training (5 episodes)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
