@@ -2,7 +2,7 @@
 
 Prints, per seed, the mean return on the test's 10 held-out layouts (random legal: 107.8).
 Run against another checkout with PYTHONPATH (from that checkout's folder, so it imports that
-checkout's test config):
+checkout's presets):
 
     python scripts/qr_seeds.py --steps 3000 --seeds 0 1 2 3 [--threads 1]
     cd /tmp/old && PYTHONPATH=/tmp/old python /work/main/scripts/qr_seeds.py --steps 3000 --seeds 0 1 2 3
@@ -11,8 +11,6 @@ checkout's test config):
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 
 import torch as th
 
@@ -25,23 +23,24 @@ def main() -> None:
     a = p.parse_args()
     if a.threads:
         th.set_num_threads(a.threads)
-    sys.path.insert(0, os.path.join(os.getcwd(), "tests", "sb3_pointcloud"))
-    import test_learning as tl
-    from stable_baselines3.common.env_util import make_vec_env
+    from sb3_pointcloud import MaskedQRDQN
+    from sb3_pointcloud.presets import (
+        TINY_LEARNING_ALGO,
+        TINY_LEARNING_ENV,
+        TINY_LEARNING_EXTRACTOR,
+        TINY_LEARNING_HEADS,
+        tiny_learning_return,
+        tiny_vec_env,
+    )
 
-    from sb3_pointcloud import CollisionFreeWrapper, MaskedQRDQN
-    from search_coverage_envs.search_coverage import SearchCoverageEnv
-
-    head = tl.CONFIGS[MaskedQRDQN][0]
+    ex = {**TINY_LEARNING_EXTRACTOR, "egocentric": True}
     for seed in a.seeds:
-        env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**tl.KW)), n_envs=1, seed=seed)
-        model = MaskedQRDQN("PointCloudPolicy", env, policy_kwargs={"features_extractor_kwargs": tl.EX, "net_arch": [64],
-                                                                    **head},
-                            learning_starts=300, buffer_size=20_000, batch_size=32, train_freq=2, gradient_steps=1,
-                            target_update_interval=300, exploration_fraction=0.5, exploration_final_eps=0.05, seed=seed,
-                            gamma=0.95, learning_rate=1e-3)
+        env = tiny_vec_env(seed=seed, **TINY_LEARNING_ENV)
+        model = MaskedQRDQN("PointCloudPolicy", env, policy_kwargs={"features_extractor_kwargs": ex, "net_arch": [64],
+                                                                    **TINY_LEARNING_HEADS["masked_qrdqn"]},
+                            seed=seed, learning_rate=1e-3, **TINY_LEARNING_ALGO)
         model.learn(a.steps)
-        ret = tl._mean_return(lambda o, m, model=model: int(model.predict(o, deterministic=True, action_masks=m)[0]))
+        ret = tiny_learning_return(lambda o, m, model=model: int(model.predict(o, deterministic=True, action_masks=m)[0]))[0]
         print(f"seed {seed}: {ret:.1f}", flush=True)
 
 

@@ -23,30 +23,24 @@ import warnings
 import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_pointcloud import CollisionFreeWrapper, MaskedQRDQN, Rainbow
+from sb3_pointcloud import CollisionFreeWrapper, Rainbow
 from sb3_pointcloud.algorithms import ALGORITHMS as ALGOS
+from sb3_pointcloud.presets import (
+    TINY_LEARNING_ALGO,
+    TINY_LEARNING_ENV,
+    TINY_LEARNING_EXTRACTOR,
+    TINY_LEARNING_HEADS,
+    tiny_learning_return,
+)
 from search_coverage_envs.search_coverage import SearchCoverageEnv
 
-KW = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 30}
-EX = {"arch": "Cs16h2", "k": 12, "embed_dim": 16, "block_dims": (32,), "attn_dim": 32}
+KW = TINY_LEARNING_ENV
+EX = TINY_LEARNING_EXTRACTOR
 
 
 def evaluate(policy_fn, n: int = 10, env_kw: dict | None = None) -> tuple[float, float]:
     """Mean return over layouts 1000..1000+n, and the share of rotations chosen."""
-    env = SearchCoverageEnv(**(env_kw or KW))
-    returns, rotations, total = [], 0, 0
-    for ep in range(n):
-        obs, _ = env.reset(seed=1000 + ep)
-        ret, done = 0.0, False
-        while not done:
-            a = policy_fn(obs, env.action_masks())
-            rotations += a >= 4
-            total += 1
-            obs, r, term, trunc, _ = env.step(a)
-            ret += r
-            done = term or trunc
-        returns.append(ret)
-    return float(np.mean(returns)), rotations / total
+    return tiny_learning_return(policy_fn, n, env_kw)
 
 
 def main(argv=None) -> None:
@@ -73,16 +67,13 @@ def run(args) -> dict:
     warnings.simplefilter("ignore")
     algo = ALGOS[args.algo]
     pk = {"features_extractor_kwargs": dict(EX, egocentric=args.egocentric), "net_arch": [64]}
-    kw = dict(learning_starts=300, buffer_size=20_000, batch_size=32, learning_rate=args.lr, train_freq=2,
-              gradient_steps=1, target_update_interval=300, exploration_fraction=0.5, exploration_final_eps=0.05,
-              seed=args.seed, gamma=0.95, masked_targets=not args.no_masked_targets)
+    kw = dict(TINY_LEARNING_ALGO, learning_rate=args.lr, seed=args.seed, masked_targets=not args.no_masked_targets)
     env_kw = {**KW, "trail": args.trail, "time_feature": args.time_feature}
     if args.trail:  # the trail gets rows of its own: the map keeps the same 192-point budget
         env_kw.update(trail_points=32, max_points=KW["max_points"] + 32)
-    if algo is MaskedQRDQN:
-        pk["n_quantiles"] = 16
+    pk.update(TINY_LEARNING_HEADS[args.algo])
     if algo is Rainbow:
-        pk.update(n_atoms=51, v_max=args.v_max)
+        pk.update(v_max=args.v_max)
         kw["prioritized"] = not args.no_per
         if args.plain:
             pk.update(dueling=False, spectral_norm=False)

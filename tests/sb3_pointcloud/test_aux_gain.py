@@ -11,10 +11,11 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN, Rainbow
 from sb3_pointcloud.buffers import PointCloudReplayBuffer
+from sb3_pointcloud.presets import TINY_ENV, TINY_EXTRACTOR
 from search_coverage_envs.search_coverage import SearchCoverageEnv
 
-TINY_EX = {"arch": "Cs16h2", "k": 8, "embed_dim": 16, "block_dims": (32,), "attn_dim": 32}
-ENV_KW = {"sensor_resolution": (40, 24), "max_points": 192}
+TINY_EX = TINY_EXTRACTOR
+ENV_KW = TINY_ENV
 SPACE = spaces.Box(-1, 1, (9, 11), np.float32)
 ACT = spaces.Discrete(6)
 

@@ -10,24 +10,21 @@ import pytest
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN, MaskedQRDQN, Rainbow
+from sb3_pointcloud.presets import (
+    TINY_LEARNING_ALGO,
+    TINY_LEARNING_ENV,
+    TINY_LEARNING_EXTRACTOR,
+    TINY_LEARNING_HEADS,
+    tiny_learning_return,
+)
 from search_coverage_envs.search_coverage import SearchCoverageEnv
 
-KW = {"sensor_resolution": (40, 24), "max_points": 192, "max_episode_steps": 30}
-EX = {"arch": "Cs16h2", "k": 12, "embed_dim": 16, "block_dims": (32,), "attn_dim": 32, "egocentric": True}
+KW = TINY_LEARNING_ENV
+EX = {**TINY_LEARNING_EXTRACTOR, "egocentric": True}
 
 
 def _mean_return(policy_fn, n=10):
-    env = SearchCoverageEnv(**KW)
-    returns = []
-    for ep in range(n):
-        obs, _ = env.reset(seed=1000 + ep)
-        total, done = 0.0, False
-        while not done:
-            obs, r, term, trunc, _ = env.step(policy_fn(obs, env.action_masks()))
-            total += r
-            done = term or trunc
-        returns.append(total)
-    return float(np.mean(returns))
+    return tiny_learning_return(policy_fn, n)[0]
 
 
 def _random_return():
@@ -42,9 +39,9 @@ def _random_return():
 # steps that hit 3 of 4 seeds after the fused embedding block (issue 12) and 0 of 5 before; at
 # 4,500 steps 1 of 4 (seeds 0-3: 199.2, 177.0, 30.5, 128.1, one thread). See docs/results.md.
 CONFIGS = {
-    MaskedDQN: ({}, {"learning_rate": 1e-3}, 3000),
-    MaskedQRDQN: ({"n_quantiles": 16}, {"learning_rate": 1e-3}, 4500),
-    Rainbow: ({"n_atoms": 51, "v_max": 300.0}, {"learning_rate": 1e-3}, 4500),
+    MaskedDQN: (TINY_LEARNING_HEADS["masked_dqn"], {"learning_rate": 1e-3}, 3000),
+    MaskedQRDQN: (TINY_LEARNING_HEADS["masked_qrdqn"], {"learning_rate": 1e-3}, 4500),
+    Rainbow: ({**TINY_LEARNING_HEADS["rainbow"], "v_max": 300.0}, {"learning_rate": 1e-3}, 4500),
 }
 
 
@@ -54,9 +51,7 @@ def test_beats_random_legal_on_a_tiny_env(algo):
     head, extra, steps = CONFIGS[algo]
     env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**KW)), n_envs=1, seed=0)
     model = algo("PointCloudPolicy", env, policy_kwargs={"features_extractor_kwargs": EX, "net_arch": [64], **head},
-                 learning_starts=300, buffer_size=20_000, batch_size=32, train_freq=2, gradient_steps=1,
-                 target_update_interval=300, exploration_fraction=0.5, exploration_final_eps=0.05, seed=0,
-                 gamma=0.95, **extra)
+                 seed=0, **TINY_LEARNING_ALGO, **extra)
     model.learn(steps)
     learned = _mean_return(lambda o, m: int(model.predict(o, deterministic=True, action_masks=m)[0]))
     baseline = _random_return()

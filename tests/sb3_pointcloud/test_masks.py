@@ -10,9 +10,10 @@ from sb3_pointcloud import CollisionFreeWrapper
 from sb3_pointcloud.baselines import make_baseline
 from sb3_pointcloud.evaluation import EpsilonGreedy, LoopBreaker
 from sb3_pointcloud.masks import env_masks, supports_masks
+from sb3_pointcloud.presets import TINY_ENV
 from search_coverage_envs.search_coverage import SearchCoverageEnv
 
-SMALL = {"sensor_resolution": (40, 24), "max_points": 192}
+SMALL = TINY_ENV
 
 
 def test_env_masks_through_wrappers_and_vec_envs_agree_with_the_env():
