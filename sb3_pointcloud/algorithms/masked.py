@@ -261,6 +261,7 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
         check_algorithm_kwargs({"gamma": gamma, **kwargs})
         self.double_q = self.default_double_q if double_q is None else double_q
         self.masked_targets = masked_targets
+        self.prioritized = prioritized
         if kwargs.pop("replay_buffer_class", None) not in (None, PointCloudReplayBuffer):
             raise ValueError(f"{type(self).__name__} uses PointCloudReplayBuffer (it keeps illegal transitions apart)")
         rb_kwargs = {"n_steps": n_steps, "gamma": gamma, "prioritized": prioritized,
@@ -270,12 +271,16 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
         self._init_masked(collision_reward, episode_info_keys)
 
     def _setup_model(self) -> None:
-        # Our buffer does the n-step returns; SB3's own n-step path stays off (it would warn
-        # that n_steps is ignored). A load with n_steps=... (the zoo's -i passes the config's)
-        # reaches the buffer this way.
+        # The one hand-off with SB3 2.9's own n-step buffer: our buffer does the n-step returns,
+        # so SB3 must see n_steps = 1 while it builds the model (else it would pick its
+        # NStepReplayBuffer path and warn that n_steps is ignored); the model's n_steps is the
+        # buffer's again right after. A load with n_steps=... or prioritized=... (the zoo's -i
+        # passes the config's, and replaces replay_buffer_kwargs) reaches the buffer this way.
         n = int(getattr(self, "n_steps", 1))
         if n > 1:
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "n_steps": n}
+        if hasattr(self, "prioritized"):
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "prioritized": bool(self.prioritized)}
         self.n_steps = 1
         policy = self.policy_class
         if isinstance(policy, type) and not self._accepts_policy(policy):
@@ -307,7 +312,9 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
         previous = self.replay_buffer
         super().load_replay_buffer(path, truncate_last_traj)
         loaded = self.replay_buffer
-        want_per = bool(self.replay_buffer_kwargs.get("prioritized", False))
+        # The model's own buffer says what it trains with (a zoo load replaces replay_buffer_kwargs)
+        want_per = previous.prioritized if isinstance(previous, PointCloudReplayBuffer) \
+            else bool(self.replay_buffer_kwargs.get("prioritized", False))
         problems = []
         if not isinstance(loaded, PointCloudReplayBuffer):
             problems.append(f"it is a {type(loaded).__name__}, not a PointCloudReplayBuffer")
