@@ -5,9 +5,9 @@ must equal the reward that step then returned, and labels must stay with their o
 import numpy as np
 import pytest
 import torch as th
-from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
+from test_buffers import ACT, SPACE, _obs  # tests/ directories are on sys.path (pytest prepend mode)
 
 from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN, Rainbow
 from sb3_pointcloud.buffers import PointCloudReplayBuffer
@@ -16,19 +16,6 @@ from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 TINY_EX = TINY_EXTRACTOR
 ENV_KW = TINY_ENV
-SPACE = spaces.Box(-1, 1, (9, 11), np.float32)
-ACT = spaces.Discrete(6)
-
-
-def _obs(v: float) -> np.ndarray:
-    """A valid observation whose agent x-coordinate tags it."""
-    o = np.zeros((1, 9, 11), np.float32)
-    o[0, 0, 0] = v
-    o[0, 0, 5] = 1
-    o[0, 0, 10] = 1
-    return o
-
-
 TINY = {"policy_kwargs": {"features_extractor_kwargs": TINY_EX, "net_arch": [32], "n_atoms": 11, "v_max": 100.0},
         "learning_starts": 30, "buffer_size": 1000, "batch_size": 16, "seed": 0}
 
