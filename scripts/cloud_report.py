@@ -71,8 +71,9 @@ def main() -> int:
         f"{greedy['auc'].mean():.1f}; lookahead-2 {la2['final'].mean():.1f}, area {la2['auc'].mean():.1f}.",
         "",
         "| variant | signals | seeds | step 100 per seed | mean | IQM [95 % CI] | area per seed | mean area | "
-        "P(> greedy) step 100 / area | CPU min per seed | CPU min to greedy's level (training evals) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "P(> greedy) step 100 / area | P(> base) step 100 / area | CPU min per seed | "
+        "CPU min to greedy's level (training evals) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for variant in sorted(runs, key=lambda v: list(DESCRIPTION).index(v) if v in DESCRIPTION else 99):
         seeds = runs[variant]
@@ -82,18 +83,27 @@ def main() -> int:
         iqm = stats.iqm(finals)
         poi_f = stats.probability_of_improvement(finals, greedy["final"][None])[0]
         poi_a = stats.probability_of_improvement(aucs, greedy["auc"][None])[0]
+        ref = runs.get("base", {})
+        if variant != "base" and ref:
+            base_f = np.stack([ref[s]["final"] for s in sorted(ref)])
+            base_a = np.stack([ref[s]["auc"] for s in sorted(ref)])
+            vs_base = (stats.probability_of_improvement(finals, base_f)[0], stats.probability_of_improvement(aucs, base_a)[0])
+        else:
+            vs_base = None
         cpu = [seeds[s]["cpu_s"] / 60 for s in order]
         reach = [cpu_to_reach(seeds[s]["curve"], float(greedy["final"].mean())) for s in order]
         report[variant] = {"seeds": order, "final_per_seed": finals.mean(1).round(2).tolist(),
                            "auc_per_seed": aucs.mean(1).round(2).tolist(), "final_iqm": [round(v, 2) for v in iqm],
                            "p_improvement_final": round(poi_f, 3), "p_improvement_auc": round(poi_a, 3),
+                           "p_improvement_over_base": None if vs_base is None else [round(v, 3) for v in vs_base],
                            "cpu_minutes": [round(c, 1) for c in cpu],
                            "cpu_minutes_to_greedy_level": [None if r is None else round(r, 1) for r in reach]}
         fmt = lambda xs: ", ".join(f"{x:.1f}" for x in xs)  # noqa: E731
         lines.append(
             f"| {variant}: {DESCRIPTION.get(variant, '')} | {SIGNALS.get(variant, '?')} | {len(order)} | "
             f"{fmt(finals.mean(1))} | {finals.mean():.1f} | {iqm[0]:.1f} [{iqm[1]:.1f}, {iqm[2]:.1f}] | "
-            f"{fmt(aucs.mean(1))} | {aucs.mean():.1f} | {poi_f:.2f} / {poi_a:.2f} | {fmt(cpu)} | "
+            f"{fmt(aucs.mean(1))} | {aucs.mean():.1f} | {poi_f:.2f} / {poi_a:.2f} | "
+            f"{'' if vs_base is None else f'{vs_base[0]:.2f} / {vs_base[1]:.2f}'} | {fmt(cpu)} | "
             f"{', '.join('never' if r is None else f'{r:.1f}' for r in reach)} |")
     text = "\n".join(lines) + "\n"
     print(text)
