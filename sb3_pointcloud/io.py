@@ -10,15 +10,17 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 
-def atomic_write(path: str, write: Callable) -> None:
-    """``write(f)`` into a temporary file beside ``path``, then rename it into place: a reader
-    (or a crash, or a full disk) never sees a half-written file, only the old one or the new."""
+def atomic_write(path: str, write: Callable, binary: bool = False) -> None:
+    """``write(f)`` into a temporary file beside ``path``, fsynced, then renamed into place: a
+    reader (or a crash, or a full disk) never sees a half-written file, only the old one or the new."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
     try:
-        with os.fdopen(fd, "w", newline="") as f:
+        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as f:
             write(f)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -27,19 +29,8 @@ def atomic_write(path: str, write: Callable) -> None:
 
 
 def atomic_write_bytes(path: str, data: bytes) -> None:
-    """``data`` into ``path`` whole or not at all (a temporary file beside it, fsynced, then renamed)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    """``data`` into ``path`` whole or not at all (:func:`atomic_write` in binary mode)."""
+    atomic_write(path, lambda f: f.write(data), binary=True)
 
 
 @contextmanager
