@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: setup test bench train clean
 
-STEPS ?= 80000
+STEPS ?= 40000
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -35,7 +35,7 @@ bench: $(STAMP)
 # steps) on each seed's final model, plain play (results/main_seeds/seed<S>), the report over
 # seeds against greedy (results/baselines; rliable IQM, probability of improvement), and the
 # test-time loop breaker's rows (results/main_seeds_break_loops).
-SEEDS ?= 0 1 2
+SEEDS ?= 0 1 2 3 4
 SEED_ZIPS = $(foreach s,$(SEEDS),logs/main_seeds/seed$(s).zip)
 EVAL      = $(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100 --overwrite
 # The seeds train side by side (one thread each: small tensors gain little from a second one).

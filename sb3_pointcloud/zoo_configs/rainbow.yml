@@ -6,7 +6,10 @@
 # README), the paper's exploration and Rainbow settings scaled to a CPU budget.
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
-  n_timesteps: !!float 8e4
+  # 40k steps with the gain head and time-limit terminals: 337.6 / area 286.8 on layouts
+  # 1000-1029 over 3 seeds, against plain TD's 327.7 / 250.8, in about 24 CPU-minutes a seed
+  # (docs/results.md, "Reading the cloud").
+  n_timesteps: !!float 4e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
   # episode length, which gym.make's max_episode_steps does not pass to the env). The zoo
@@ -39,7 +42,14 @@ SearchCoverage-v0: &cpu
   # side_fraction=0: collisions stay out of C51's batches. Mixed in (even 3 %), their delta-at-0
   # targets dominate the cross-entropy and the policy collapses to turning in place
   # (docs/results.md). The masks keep collisions out at run time.
-  replay_buffer_kwargs: "dict(alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0)"
+  # handle_timeout_termination=False: a time limit is a terminal, right because the time left is
+  # in the observation (time_feature; Pardo et al. 2018).
+  replay_buffer_kwargs: "dict(alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0, handle_timeout_termination=False)"
+  # The gain head: an auxiliary loss that predicts log(1 + the points) each action would bring,
+  # labelled by the simulator's peek in training only (privileged labels; the deployed policy
+  # sees only its observation). aux_gain_coef: 0.0 gives plain TD, the paper's setting.
+  aux_gain_coef: 1.0
+  aux_gain_labels: 'peek'
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True), optimizer_kwargs=dict(eps=1.5e-4))"
 
 SearchCoverage-Clutter-v0: *cpu
