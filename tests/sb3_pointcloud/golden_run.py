@@ -4,7 +4,10 @@ older commit, so a change that claims to change nothing (a faster path) is check
 what the code did before it.
 
     python tests/sb3_pointcloud/golden_run.py --out tests/sb3_pointcloud/data/golden_default.json
-(run from the commit that is the reference; see the test for which one made the file)
+    python tests/sb3_pointcloud/golden_run.py --plain-td --out tests/sb3_pointcloud/data/golden_plain_td.json
+(run from the commit that is the reference; see the test for which one made each file).
+``--plain-td`` turns the default's two switches past plain TD off (the gain head and time-limit
+terminals), which gives the default as it was before issue 23.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from sb3_pointcloud import CollisionFreeWrapper, Rainbow
 STEPS, LEARNING_STARTS, SEED = 240, 80, 3
 
 
-def record(steps: int = STEPS) -> dict:
+def record(steps: int = STEPS, plain_td: bool = False) -> dict:
     threads = th.get_num_threads()
     th.set_num_threads(1)  # the float order of a reduction depends on the thread count
     try:
@@ -37,16 +40,20 @@ def record(steps: int = STEPS) -> dict:
         kw.update(learning_starts=LEARNING_STARTS, seed=SEED, exploration_fraction=0.02, target_update_interval=40,
                   policy_kwargs=eval(conf["policy_kwargs"], {"dict": dict}),  # noqa: S307 - our YAML
                   replay_buffer_kwargs=eval(conf["replay_buffer_kwargs"], {"dict": dict}))  # noqa: S307
+        if plain_td:
+            kw["aux_gain_coef"] = 0.0
+            kw["replay_buffer_kwargs"].pop("handle_timeout_termination", None)
         model = Rainbow(conf["policy"], env, **kw)
         losses, actions = [], []
-        per_sample = model._per_sample_loss
+        losses_of = model._losses
 
-        def recorded_loss(data):
-            out = per_sample(data)
-            losses.append(float((data.weights.view(-1) * out.detach()).mean()))
-            return out
+        def recorded_losses(data):
+            per_sample, extras = losses_of(data)
+            total = (data.weights.view(-1) * per_sample.detach()).mean() + sum(e.detach() for e in extras.values())
+            losses.append(float(total))
+            return per_sample, extras
 
-        model._per_sample_loss = recorded_loss
+        model._losses = recorded_losses
         step = env.step
 
         def recorded_step(a):
@@ -63,8 +70,9 @@ def record(steps: int = STEPS) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True)
+    p.add_argument("--plain-td", action="store_true", help="the gain head and time-limit terminals off")
     args = p.parse_args()
-    res = record()
+    res = record(plain_td=args.plain_td)
     tmp = args.out + ".tmp"
     with open(tmp, "w") as f:
         json.dump(res, f)
