@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 
@@ -60,10 +61,12 @@ def agent_env_kwargs(spec: str, env_kwargs: dict, steps: int | None) -> dict:
 def cmd_evaluate(args) -> int:
     from tqdm.auto import tqdm
 
-    from .evaluation import EpsilonGreedy, LoopBreaker, agent_labels, load_agent, run_agent, write_results
+    from .evaluation import EpsilonGreedy, GainFirst, LoopBreaker, agent_labels, load_agent, run_agent, write_results
 
     if not 0.0 <= args.epsilon <= 1.0:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    if args.gain_first is not None and not (math.isfinite(args.gain_first) and args.gain_first >= 0):
+        raise SystemExit(f"--gain-first must be a finite number of points >= 0, got {args.gain_first}")
     check_out_dir("--out", args.out, overwrite=args.overwrite)
     env_kwargs = parse_kwargs(args.env_kwargs)
     try:
@@ -78,6 +81,12 @@ def cmd_evaluate(args) -> int:
                 agent = load_agent(spec, env, seed=args.seed)
             except ValueError as err:
                 raise SystemExit(f"--agents {spec!r}: {err}") from None
+            if args.gain_first is not None and spec.endswith(".zip"):
+                try:
+                    agent = GainFirst(agent, args.gain_first, env.action_space.n)
+                except ValueError as err:
+                    raise SystemExit(f"--gain-first with {spec!r}: {err}") from None
+                label += f" (gain-first={args.gain_first:g})"
             if args.break_loops and spec.endswith(".zip"):
                 agent = LoopBreaker(agent, env.action_space.n)
                 label += " (break-loops)"
@@ -87,7 +96,7 @@ def cmd_evaluate(args) -> int:
             bar.set_description(label)
             runs[label] = run_agent(agent, env, args.episodes, args.steps, seed=args.seed, progress=bar)
     meta = {"env": args.env, "env_kwargs": env_kwargs, "episodes": args.episodes, "steps": args.steps,
-            "epsilon": args.epsilon, "break_loops": args.break_loops}
+            "epsilon": args.epsilon, "break_loops": args.break_loops, "gain_first": args.gain_first}
     with staged_folder(args.out) as stage:  # the new results replace the old ones whole
         summary = write_results(runs, stage, args.seed, meta)
     print(f"{'agent':24s} {'points@' + str(args.steps):>16s} {'IQM':>8s} {'AUC':>14s} {'1st target':>10s} {'coll':>5s}")
@@ -157,6 +166,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--break-loops", action="store_true",
                    help="model agents remember the actions they took at each observation of the episode and, "
                         "at a repeated one, take their best least-tried legal action (deterministic)")
+    e.add_argument("--gain-first", type=float, default=None, metavar="POINTS",
+                   help="model agents with a gain head take the action their head predicts to bring the most "
+                        "points while that prediction is at least POINTS, their Q-argmax otherwise (a test-time "
+                        "rule; it reads only the observation). Default: off, plain play")
     e.add_argument("--no-progress", action="store_true")
     e.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     e.set_defaults(func=cmd_evaluate)

@@ -178,6 +178,42 @@ class LoopBreaker:
         return action, state
 
 
+class GainFirst:
+    """A test-time rule on a model with a gain head: the best predicted gain first, Q after.
+
+    At each step the model's gain head predicts the points each legal action would bring
+    (``predict_gains``, from the observation alone). While the best of them reaches
+    ``threshold`` points the step takes that action; once no action is predicted to reveal that
+    much, the agent's own masked Q-argmax decides. Deterministic; ``gain_steps`` counts the
+    steps the gain head decided. With ``threshold`` above anything the head predicts it is
+    the plain agent.
+    """
+
+    accepts_action_masks = True
+
+    def __init__(self, agent, threshold: float, n_actions: int):
+        if not getattr(agent, "has_gain_head", False):
+            raise ValueError(f"the gain-first rule needs a model with a gain head (Rainbow trained with "
+                             f"aux_gain_coef > 0), got {type(agent).__name__}")
+        if isinstance(threshold, bool) or not np.isfinite(threshold) or threshold < 0:
+            raise ValueError(f"threshold must be a finite number of points >= 0, got {threshold!r}")
+        self.agent, self.threshold, self.n_actions = agent, float(threshold), int(n_actions)
+        self.gain_steps = self.steps = 0
+
+    def reset(self) -> None:
+        if hasattr(self.agent, "reset"):
+            self.agent.reset()
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True, action_masks=None):
+        legal = np.ones(self.n_actions, bool) if action_masks is None else np.asarray(action_masks, bool).reshape(-1)
+        gains = np.where(legal, self.agent.predict_gains(observation)[0], -np.inf)
+        self.steps += 1
+        if legal.any() and gains.max() >= self.threshold:
+            self.gain_steps += 1
+            return np.int64(gains.argmax()), state
+        return self.agent.predict(observation, state, episode_start, deterministic, action_masks=legal)
+
+
 def iqm_ci(finals: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     """rliable's IQM of the final points, with a stratified-bootstrap 95 % CI (:func:`stats.iqm`)."""
     return iqm(np.asarray(finals).reshape(-1), reps=reps, seed=seed)

@@ -111,6 +111,22 @@ class Rainbow(MaskedAlgorithm, DQN):
     def _q_values(self, obs: th.Tensor) -> th.Tensor:
         return self.policy.q_net(obs)
 
+    @property
+    def has_gain_head(self) -> bool:
+        return getattr(self.q_net, "gain_head", None) is not None
+
+    def predict_gains(self, observation) -> np.ndarray:
+        """The gain head's prediction of the points each action would bring, (B, A) float32
+        (B = 1 for one observation): expm1 of the head, whose target is log(1 + gain). It reads
+        only the observation; a test-time rule may act on it (evaluation.GainFirst)."""
+        if not self.has_gain_head:
+            raise ValueError("this model has no gain head: train it with aux_gain_coef > 0")
+        self.policy.set_training_mode(False)
+        obs_t, _ = self.policy.obs_to_tensor(self._as_space_dtype(observation))
+        with th.inference_mode():
+            _, head = self.q_net.logits_and_gains(obs_t)
+        return np.expm1(head.float().cpu().numpy())
+
     def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1):
         if self.aux_gain_coef > 0 and self.aux_gain_labels == "peek":
             self.replay_buffer.stage_gains(self._peek_gains())
