@@ -190,6 +190,8 @@ def sample_layout(static: StaticScene, cfg: SceneConfig, rng: np.random.Generato
 def layout_from_options(static: StaticScene, cfg: SceneConfig, options: dict, fallback: Layout) -> Layout:
     """A layout fixed by ``reset(options=...)``; missing keys come from ``fallback``."""
     allowed = {"targets", "obstacles", "pose"}
+    if not isinstance(options, dict):
+        raise ValueError(f"reset options must be a dict with keys among {sorted(allowed)}, got {options!r}")
     unknown = set(options) - allowed
     if unknown:
         raise ValueError(f"reset options must be among {sorted(allowed)}, got unknown {sorted(unknown)}")

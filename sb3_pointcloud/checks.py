@@ -41,6 +41,10 @@ def check_algorithm_kwargs(kwargs: dict) -> None:
     for name, (low, high, integer) in ranges.items():
         if name in kwargs:
             check_number(name, kwargs[name], low, high, integer=integer, low_open=name in ("max_grad_norm", "tau"))
+    if kwargs.get("seed") is not None:
+        check_number("seed", kwargs["seed"], 0, integer=True)
+    if "verbose" in kwargs:
+        check_number("verbose", kwargs["verbose"], 0, 2, integer=True)
     lr = kwargs.get("learning_rate")
     if lr is not None and not callable(lr):
         check_number("learning_rate", lr, 0.0, low_open=True)

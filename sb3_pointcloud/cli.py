@@ -261,6 +261,8 @@ def _dispatch(argv: list[str]) -> int:
     for name in ("episodes", "steps"):
         if getattr(args, name, 1) is not None and getattr(args, name, 1) < 1:
             raise SystemExit(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if getattr(args, "seed", 0) is not None and getattr(args, "seed", 0) < 0:  # gymnasium's reset refuses it late
+        raise SystemExit(f"--seed must be >= 0 (episode e uses reset(seed=seed + e)), got {args.seed}")
     return args.func(args)
 
 

@@ -285,9 +285,9 @@ def load_model(path: str):
     from stable_baselines3.common.save_util import load_from_zip_file
 
     from .algorithms import algorithm_for_policy
+    from .model_files import saved_data
 
-    if not os.path.exists(path):
-        raise ValueError(f"model file {path!r} does not exist")
+    saved_data(path)  # a clear error for a missing file or one that is not an SB3 zip, before unpickling
     data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
     cls = algorithm_for_policy(data.get("policy_class"))
     return cls.load(path, buffer_size=1, device="cpu")

@@ -22,6 +22,7 @@ from torch import nn
 from search_coverage_envs.contract import ObsLayout
 
 from .arch import ArchSpec
+from .checks import check_bool
 from .point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn
 
 # Coordinates and heading sit at the same channels in every layout of the contract; validity
@@ -223,12 +224,16 @@ class PointCloudExtractor(BaseFeaturesExtractor):
             raise ValueError(f"observation_space must be float32 point rows, got dtype {observation_space.dtype}")
         if c_in < 4:
             raise ValueError(f"observations need at least 4 channels (x, y, z, ..., valid), got {c_in}")
+        if not isinstance(block_dims, (tuple, list)):
+            raise ValueError(f"block_dims must be a tuple of widths, one per block, got {block_dims!r}")
+        for name, value in (("egocentric", egocentric), ("fps_ordered", fps_ordered), ("bf16", bf16)):
+            check_bool(name, value)
         for name, value in (("embed_dim", embed_dim), ("attn_dim", attn_dim), ("n_attn_layers", n_attn_layers),
                             *((f"block_dims[{i}]", d) for i, d in enumerate(block_dims))):
             if not isinstance(value, int) or isinstance(value, bool) or value < (0 if name == "n_attn_layers" else 1):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if k < 1:
-            raise ValueError(f"k must be >= 1, got {k}")
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ValueError(f"k must be >= 1 (a whole number), got {k!r}")
         if spec.blocks and len(block_dims) < len(spec.blocks):
             raise ValueError(f"block_dims {block_dims} needs one width per block of {spec} ({len(spec.blocks)})")
         super().__init__(observation_space, features_dim=2 * attn_dim)

@@ -39,6 +39,8 @@ def staged_folder(path: str) -> Iterator[str]:
     old one, if any, moved aside and then removed), on failure it is removed and ``path`` is left as
     it was. So a reader never meets new files beside old ones, even after a full disk."""
     path = os.path.normpath(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"{path!r} is a file, not a results folder: it is left as it is")
     parent = os.path.dirname(os.path.abspath(path))
     os.makedirs(parent, exist_ok=True)
     stage = tempfile.mkdtemp(dir=parent, prefix=f".{os.path.basename(path)}.tmp-")

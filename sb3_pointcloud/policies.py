@@ -18,7 +18,7 @@ from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtr
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
-from .checks import check_number
+from .checks import check_bool, check_number
 from .extractor import NeighbourCache, PointCloudExtractor
 
 DEFAULT_NET_ARCH = [256]
@@ -193,7 +193,16 @@ class NeighbourPolicyMixin:
         return self._neighbour_cache.active() if self._neighbour_cache is not None else nullcontext()
 
 
-def _defaults(kwargs: dict) -> dict:
+def _defaults(kwargs: dict, **flags) -> dict:
+    """Our policies' defaults, after checking what SB3 would only trip over deep inside torch."""
+    for name, value in flags.items():
+        check_bool(name, value)
+    net_arch = kwargs.get("net_arch")
+    if net_arch is not None and (not isinstance(net_arch, (list, tuple)) or not all(
+            isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in net_arch)):
+        raise ValueError(f"net_arch must be a list of layer widths (whole numbers >= 1), got {net_arch!r}")
+    if "n_quantiles" in kwargs:
+        check_number("n_quantiles", kwargs["n_quantiles"], 1, integer=True)
     kwargs.setdefault("features_extractor_class", PointCloudExtractor)
     kwargs.setdefault("net_arch", list(DEFAULT_NET_ARCH))
     kwargs.setdefault("normalize_images", False)
@@ -205,7 +214,7 @@ class DuelingDQNPolicy(NeighbourPolicyMixin, DQNPolicy):
 
     def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
         self.spectral_norm, self.dueling = spectral_norm, dueling
-        super().__init__(*args, **_defaults(kwargs))
+        super().__init__(*args, **_defaults(kwargs, spectral_norm=spectral_norm, dueling=dueling))
 
     def make_q_net(self) -> DuelingQNetwork:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
@@ -220,7 +229,7 @@ class DuelingQRDQNPolicy(NeighbourPolicyMixin, QRDQNPolicy):
 
     def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
         self.spectral_norm, self.dueling = spectral_norm, dueling
-        super().__init__(*args, **_defaults(kwargs))
+        super().__init__(*args, **_defaults(kwargs, spectral_norm=spectral_norm, dueling=dueling))
 
     def make_quantile_net(self) -> DuelingQuantileNetwork:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
@@ -237,7 +246,7 @@ class C51Policy(NeighbourPolicyMixin, DQNPolicy):
                  spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, **kwargs) -> None:
         self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, v_min, v_max, spectral_norm
         self.dueling, self.aux_gain = dueling, aux_gain
-        super().__init__(*args, **_defaults(kwargs))
+        super().__init__(*args, **_defaults(kwargs, spectral_norm=spectral_norm, dueling=dueling, aux_gain=aux_gain))
 
     def make_q_net(self) -> C51Network:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)

@@ -27,11 +27,19 @@ def seeded(fn: Callable[[], T], seed: int = 0) -> T:
         np.random.set_state(state)
 
 
+def _scores(name: str, x) -> np.ndarray:
+    """``x`` as float64, refused where it holds no score at all (a report of nothing)."""
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.size == 0:
+        raise ValueError(f"{name} needs at least one score, got an empty array of shape {arr.shape}")
+    return arr
+
+
 def t_interval(x, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Mean and half-width of the 95 % Student-t interval along ``axis`` (width 0 from one sample)."""
     from scipy import stats
 
-    x = np.asarray(x, dtype=np.float64)
+    x = _scores("t_interval", x)
     n = x.shape[axis]
     mean = x.mean(axis=axis)
     if n < 2:
@@ -47,7 +55,7 @@ def iqm(scores, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     from rliable import library as rly
     from rliable import metrics
 
-    x = np.asarray(scores, dtype=np.float64)
+    x = _scores("iqm", scores)
     x = x.reshape(-1, 1) if x.ndim == 1 else x
     point, ci = seeded(lambda: rly.get_interval_estimates({"a": x}, lambda s: np.array([metrics.aggregate_iqm(s)]),
                                                           reps=reps), seed)
@@ -59,7 +67,7 @@ def probability_of_improvement(x, y, reps: int = 2000, seed: int = 0) -> tuple[f
     from rliable import library as rly
     from rliable import metrics
 
-    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    x, y = _scores("probability_of_improvement (x)", x), _scores("probability_of_improvement (y)", y)
     point, ci = seeded(lambda: rly.get_interval_estimates({"x,y": (x, y)}, metrics.probability_of_improvement,
                                                           reps=reps), seed)
     return float(point["x,y"]), float(np.ravel(ci["x,y"])[0]), float(np.ravel(ci["x,y"])[1])

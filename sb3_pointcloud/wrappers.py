@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from .masks import env_masks
+from .masks import MASKS_METHOD, env_masks
 
 
 class IllegalActionError(ValueError):
@@ -26,6 +26,11 @@ class CollisionFreeWrapper(gym.Wrapper):
         super().__init__(env)
         if on_illegal not in ("raise", "collide"):
             raise ValueError(f"on_illegal must be 'raise' or 'collide', got {on_illegal!r}")
+        try:
+            env.get_wrapper_attr(MASKS_METHOD)
+        except AttributeError:
+            raise ValueError(f"CollisionFreeWrapper needs an env with {MASKS_METHOD}() (SearchCoverageEnv has it), "
+                             f"got {env}") from None
         self.on_illegal = on_illegal
         self.n_refused = 0
 

@@ -386,3 +386,376 @@ def test_the_cli_prints_one_line_not_a_traceback(args, message, tmp_path):
     assert out.returncode != 0 and message in out.stderr, out.stderr[-2000:]
     assert "Traceback" not in out.stderr and "error:" in out.stderr
     assert "Traceback" in _cli(*args, "--debug", cwd=tmp_path).stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# Round two of the table (issue 25): every constructor argument, the step, the files a user hands
+# us, the reports and the CLI. Each case expects a clear error that names the argument, or, where
+# marked, the outcome that is right.
+
+ENV_CASES_2 = [
+    ({"sensor_resolution": (0, 6)}, "sensor_resolution must be two positive integers, got (0, 6)"),
+    ({"sensor_resolution": (8,)}, "sensor_resolution must be a pair (width, height), got (8,)"),
+    ({"sensor_resolution": "abc"}, "sensor_resolution must be a pair (width, height), got 'abc'"),
+    ({"sensor_resolution": (8.5, 6)}, "sensor_resolution must be two positive integers"),
+    ({"sensor_fov": (0, 43)}, "sensor_fov (horizontal) must lie in (0, 180) degrees"),
+    ({"sensor_fov": (58, 190)}, "sensor_fov (vertical) must lie in (0, 180) degrees"),
+    ({"sensor_fov": 58}, "sensor_fov must be a pair, got 58"),
+    ({"n_targets": 1.5}, "n_targets must be an integer >= 0, got 1.5"),
+    ({"n_targets": True}, "n_targets must be an integer >= 0, got True"),
+    ({"n_targets": 500}, "does not fit scene 'one_room'"),
+    ({"n_obstacles": -1}, "n_obstacles must be an integer >= 0, got -1"),
+    ({"n_obstacles": 2.5}, "n_obstacles must be an integer >= 0, got 2.5"),
+    ({"n_obstacles": 10000}, "does not fit scene 'one_room'"),
+    ({"max_episode_steps": 0}, "max_episode_steps must be an integer >= 1, got 0"),
+    ({"max_episode_steps": -1}, "max_episode_steps must be an integer >= 1, got -1"),
+    ({"max_episode_steps": 2.5}, "max_episode_steps must be an integer >= 1, got 2.5"),
+    ({"depth_noise": -0.1}, "depth_noise must be a non-negative finite number, got -0.1"),
+    ({"depth_noise": float("nan")}, "depth_noise must be a non-negative finite number, got nan"),
+    ({"depth_noise": "0.1"}, "depth_noise must be a non-negative finite number, got '0.1'"),
+    ({"dropout": 1.0}, "dropout must lie in [0, 1), got 1.0"),
+    ({"dropout": -0.1}, "dropout must lie in [0, 1), got -0.1"),
+    ({"dropout": float("nan")}, "dropout must lie in [0, 1), got nan"),
+    ({"trail": True, "trail_decay": 0.0}, "trail_decay must lie in (0, 1], got 0.0"),
+    ({"trail": True, "trail_decay": 1.5}, "trail_decay must lie in (0, 1], got 1.5"),
+    ({"trail": True, "trail_points": -1}, "trail_points must be an integer >= 1, got -1"),
+    ({"trail": True, "trail_points": 2.5}, "trail_points must be an integer >= 1, got 2.5"),
+    ({"time_feature": True, "time_horizon": -5}, "time_horizon must be an integer >= 1, got -5"),
+    ({"time_feature": True, "time_horizon": 2.5}, "time_horizon must be an integer >= 1, got 2.5"),
+    ({"collision_reward": float("inf")}, "collision_reward must be a finite number, got inf"),
+    ({"collision_reward": "a"}, "collision_reward must be a finite number, got 'a'"),
+    ({"scene": "nosuch"}, "scene must be one of ('one_room', 'multi_room', 'clutter'), got 'nosuch'"),
+    ({"scene": 3}, "scene must be one of"),
+    ({"sensor_height": -1.0}, "sensor_height must be a positive finite number, got -1.0"),
+    ({"sensor_height": 0.0}, "sensor_height must be a positive finite number, got 0.0"),
+    ({"sensor_height": float("nan")}, "sensor_height must be a positive finite number, got nan"),
+    ({"target_height": 0.0}, "target_height must be a positive finite number, got 0.0"),
+    ({"wall_height": -1.0}, "wall_height must be a positive finite number, got -1.0"),
+    ({"max_points": 0}, "max_points must be an integer >= 1, got 0"),
+    ({"max_points": 1000.5}, "max_points must be an integer >= 1, got 1000.5"),
+    ({"max_points": True}, "max_points must be an integer >= 1, got True"),
+    ({"sensor_min_range": -1.0}, "sensor_min_range must be a positive finite number, got -1.0"),
+    ({"sensor_min_range": 5.0, "sensor_max_range": 4.0}, "sensor_max_range must exceed sensor_min_range, got 4.0 <= 5.0"),
+    ({"sensor_max_range": float("inf")}, "sensor_max_range must be a positive finite number, got inf"),
+    ({"sensor_pitch": 95.0}, "sensor_pitch must lie in (-90, 90) degrees, got 95.0"),
+    ({"sensor_pitch": float("nan")}, "sensor_pitch must lie in (-90, 90) degrees, got nan"),
+    ({"background_voxel": 0.0}, "background_voxel must be a positive finite number, got 0.0"),
+    ({"target_voxel": -0.1}, "target_voxel must be a positive finite number, got -0.1"),
+    ({"background_voxel": "x"}, "background_voxel must be a positive finite number, got 'x'"),
+    ({"render_mode": "rgb"}, "render_mode must be None or one of ['rgb_array'], got 'rgb'"),
+    ({"render_mode": 1}, "render_mode must be None or one of ['rgb_array'], got 1"),
+]
+
+
+@pytest.mark.parametrize("kwargs, message", ENV_CASES_2, ids=[str(k) for k, _ in ENV_CASES_2])
+def test_every_env_argument_is_checked_with_its_name_and_value(kwargs, message):
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    with pytest.raises(ValueError, match=re.escape(message)):
+        SearchCoverageEnv(**{"sensor_resolution": (8, 6), **kwargs})
+
+
+def test_an_env_without_targets_is_a_valid_pure_exploration_env():
+    """Right outcome, not an error: n_targets=0 builds; the reward is then floor coverage alone."""
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    env = SearchCoverageEnv(sensor_resolution=(8, 6), n_targets=0)
+    _, first = env.reset(seed=0)
+    total = 0.0
+    for _ in range(5):
+        _, reward, _, _, info = env.step(int(np.flatnonzero(env.action_masks())[0]))
+        total += reward
+    assert info["targets_found"] == 0 and total == info["floor_found"] - first["floor_found"] > 0
+
+
+ACTION_MSG = "action must be an integer in [0, 6) (forward, backward, left, right, rotate_cw, rotate_ccw)"
+BAD_ACTIONS = [7, -1, 2.5, "a", None, np.array([1, 2]), True]
+
+
+@pytest.mark.parametrize("method", ["step", "peek"])
+@pytest.mark.parametrize("action", BAD_ACTIONS, ids=[repr(a) for a in BAD_ACTIONS])
+def test_bad_actions_are_refused_by_step_and_peek(method, action):
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    env = SearchCoverageEnv(sensor_resolution=(8, 6))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=re.escape(ACTION_MSG)):
+        getattr(env, method)(action)
+
+
+def test_step_before_reset_says_to_call_reset():
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    with pytest.raises(RuntimeError, match=r"call reset\(\) first"):
+        SearchCoverageEnv(sensor_resolution=(8, 6)).step(0)
+
+
+RESET_CASES_2 = [
+    (5, "reset options must be a dict with keys among ['obstacles', 'pose', 'targets'], got 5"),
+    ([("pose", (1, 1, 0))], "reset options must be a dict"),
+    ({"pose": (1, 1, -1)}, "options['pose'] must be a free cell and a heading in 0..3"),
+    ({"pose": (100, 1, 0)}, "options['pose'] must be a free cell and a heading in 0..3"),
+    ({"targets": [(100, 1)]}, "options['targets'] must be free cells inside the 13x13 grid"),
+    ({"targets": [(-1, 1)]}, "options['targets'] must be free cells inside the 13x13 grid"),
+]
+
+
+@pytest.mark.parametrize("options, message", RESET_CASES_2, ids=[str(o) for o, _ in RESET_CASES_2])
+def test_bad_reset_options_of_any_type_are_refused(options, message):
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    env = SearchCoverageEnv(sensor_resolution=(8, 6))
+    with pytest.raises(ValueError, match=re.escape(message)):
+        env.reset(seed=0, options=options)
+
+
+EXTRACTOR_CASES_2 = [
+    ({"k": 2.5}, "k must be >= 1 (a whole number), got 2.5"),
+    ({"k": True}, "k must be >= 1 (a whole number), got True"),
+    ({"k": -1}, "k must be >= 1 (a whole number), got -1"),
+    ({"arch": "Cs32h0"}, "needs h<heads> with heads >= 1"),
+    ({"arch": ""}, "arch must be a string"),
+    ({"arch": "C"}, "needs at least one s<samples>"),
+    ({"arch": 5}, "arch must be a string"),
+    ({"embed_dim": True}, "embed_dim must be a positive integer, got True"),
+    ({"attn_dim": 2.5}, "attn_dim must be a positive integer, got 2.5"),
+    ({"egocentric": "yes"}, "egocentric must be True or False, got 'yes'"),
+    ({"fps_ordered": 1}, "fps_ordered must be True or False, got 1"),
+    ({"bf16": None}, "bf16 must be True or False, got None"),
+    ({"block_dims": 64}, "block_dims must be a tuple of widths, one per block, got 64"),
+    ({"n_attn_layers": -1}, "n_attn_layers must be a positive integer, got -1"),
+    ({"space": "1-D"}, "observation_space must be a Box (N, C)"),
+    ({"space": "discrete"}, "observation_space must be a Box (N, C), got Discrete(3)"),
+]
+
+
+@pytest.mark.parametrize("kwargs, message", EXTRACTOR_CASES_2, ids=[str(k) for k, _ in EXTRACTOR_CASES_2])
+def test_every_extractor_argument_is_checked(kwargs, message):
+    from gymnasium import spaces
+
+    from sb3_pointcloud import PointCloudExtractor
+
+    kwargs = dict(kwargs)
+    space = {"1-D": spaces.Box(-1, 1, (513,), np.float32), "discrete": spaces.Discrete(3)}.get(
+        kwargs.pop("space", None), spaces.Box(-1, 1, (513, 11), np.float32))
+    settings = {"arch": "Cs32h4", "k": 20, "embed_dim": 32, "block_dims": (64,), "attn_dim": 64, **kwargs}
+    with pytest.raises(ValueError, match=re.escape(message)):
+        PointCloudExtractor(space, **settings)
+
+
+POLICY_CASES = [
+    ("Rainbow", {"n_atoms": 1}, "n_atoms must be >= 2, got 1"),
+    ("Rainbow", {"v_min": 10.0, "v_max": 5.0}, "v_max must exceed v_min, got v_min=10.0, v_max=5.0"),
+    ("Rainbow", {"v_min": float("nan")}, "v_min must be a finite number, got nan"),
+    ("Rainbow", {"spectral_norm": "yes"}, "spectral_norm must be True or False, got 'yes'"),
+    ("Rainbow", {"dueling": 1}, "dueling must be True or False, got 1"),
+    ("Rainbow", {"aux_gain": "yes"}, "aux_gain must be True or False, got 'yes'"),
+    ("Rainbow", {"net_arch": [-1]}, "net_arch must be a list of layer widths (whole numbers >= 1), got [-1]"),
+    ("Rainbow", {"net_arch": "256"}, "net_arch must be a list of layer widths (whole numbers >= 1), got '256'"),
+    ("Rainbow", {"net_arch": [2.5]}, "net_arch must be a list of layer widths (whole numbers >= 1), got [2.5]"),
+    ("MaskedQRDQN", {"n_quantiles": 0}, "n_quantiles must be >= 1, got 0"),
+    ("MaskedQRDQN", {"n_quantiles": 2.5}, "n_quantiles must be a whole number, got 2.5"),
+    ("MaskedQRDQN", {"dueling": "no"}, "dueling must be True or False, got 'no'"),
+    ("MaskedQRDQN", {"net_arch": [0]}, "net_arch must be a list of layer widths"),
+    ("MaskedDQN", {"spectral_norm": None}, "spectral_norm must be True or False, got None"),
+    ("MaskedDQN", {"dueling": 0}, "dueling must be True or False, got 0"),
+    ("MaskedDQN", {"net_arch": [True]}, "net_arch must be a list of layer widths"),
+]
+
+
+@pytest.mark.parametrize("algo, policy_kwargs, message", POLICY_CASES, ids=[f"{a}-{k}" for a, k, _ in POLICY_CASES])
+def test_every_policy_argument_is_checked_before_torch_sees_it(algo, policy_kwargs, message):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import sb3_pointcloud
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    env = make_vec_env(lambda: sb3_pointcloud.CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(40, 24),
+                                                                                        max_points=192)))
+    with pytest.raises(ValueError, match=re.escape(message)):
+        getattr(sb3_pointcloud, algo)("PointCloudPolicy", env, buffer_size=50, policy_kwargs={
+            "features_extractor_kwargs": {"arch": "Cs8h1", "k": 4}, "net_arch": [8], **policy_kwargs})
+
+
+HYPER_CASES_2 = [
+    ("Rainbow", {"exploration_fraction": 1.5}, "exploration_fraction must be <= 1.0, got 1.5"),
+    ("Rainbow", {"exploration_fraction": -0.1}, "exploration_fraction must be >= 0.0, got -0.1"),
+    ("Rainbow", {"exploration_initial_eps": 2.0}, "exploration_initial_eps must be <= 1.0, got 2.0"),
+    ("Rainbow", {"exploration_final_eps": 1.5}, "exploration_final_eps must be <= 1.0, got 1.5"),
+    ("Rainbow", {"target_update_interval": 2.5}, "target_update_interval must be a whole number, got 2.5"),
+    ("Rainbow", {"gamma": -0.1}, "gamma must be >= 0.0, got -0.1"),
+    ("Rainbow", {"train_freq": (4, "epoch")}, "must be either 'step' or 'episode'"),
+    ("Rainbow", {"train_freq": -1}, "train_freq must be >= 1, got -1"),
+    ("Rainbow", {"tau": 1.5}, "tau must be <= 1.0, got 1.5"),
+    ("Rainbow", {"tau": 0.0}, "tau must be > 0.0, got 0.0"),
+    ("Rainbow", {"batch_size": 2.5}, "batch_size must be a whole number, got 2.5"),
+    ("Rainbow", {"learning_starts": 1.5}, "learning_starts must be a whole number, got 1.5"),
+    ("Rainbow", {"learning_rate": -1e-3}, "learning_rate must be > 0.0, got -0.001"),
+    ("Rainbow", {"learning_rate": "fast"}, "learning_rate must be a finite number, got 'fast'"),
+    ("Rainbow", {"max_grad_norm": float("nan")}, "max_grad_norm must be a finite number, got nan"),
+    ("Rainbow", {"n_steps": True}, "n_steps must be a whole number, got True"),
+    ("Rainbow", {"seed": "a"}, "seed must be a whole number, got 'a'"),
+    ("Rainbow", {"seed": -3}, "seed must be >= 0, got -3"),
+    ("Rainbow", {"verbose": "loud"}, "verbose must be a whole number, got 'loud'"),
+    ("Rainbow", {"verbose": 5}, "verbose must be <= 2, got 5"),
+    ("Rainbow", {"aux_gain_coef": 1.0, "aux_gain_labels": None}, "aux_gain_labels must be 'peek' or 'reward', got None"),
+    ("Rainbow", {"aux_gain_coef": float("inf")}, "aux_gain_coef must be a finite number >= 0, got inf"),
+    ("Rainbow", {"replay_buffer_kwargs": {"side_fraction": 1.5}}, "side_fraction must be None or lie in [0, 1], got 1.5"),
+    ("Rainbow", {"replay_buffer_kwargs": {"side_fraction": -0.1}}, "side_fraction must be None or lie in [0, 1], got -0.1"),
+    ("Rainbow", {"replay_buffer_kwargs": {"beta_final": 2.0}}, "beta_final must be <= 1.0, got 2.0"),
+    ("Rainbow", {"replay_buffer_kwargs": {"alpha": float("nan")}}, "alpha must be a finite number, got nan"),
+    ("Rainbow", {"replay_buffer_kwargs": {"gain_labels": "x"}}, "gain_labels must be one of (None, 'reward', 'peek'), got 'x'"),
+    ("MaskedQRDQN", {"masked_targets": "yes"}, "masked_targets must be True or False, got 'yes'"),
+    ("MaskedQRDQN", {"gamma": float("inf")}, "gamma must be a finite number, got inf"),
+    ("MaskedDQN", {"double_q": "no"}, "double_q must be True or False, got 'no'"),
+    ("MaskedDQN", {"buffer_size": 1.5}, "buffer_size must be a whole number, got 1.5"),
+]
+
+
+@pytest.mark.parametrize("algo, kw, message", HYPER_CASES_2, ids=[f"{a}-{k}" for a, k, _ in HYPER_CASES_2])
+def test_every_algorithm_argument_is_checked_at_construction(algo, kw, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        _tiny_model(algo, **kw)
+
+
+def test_an_unknown_buffer_argument_is_named():
+    with pytest.raises(TypeError, match="unexpected keyword argument 'nosuch'"):
+        _tiny_model("Rainbow", replay_buffer_kwargs={"nosuch": 1})
+
+
+def test_gradient_steps_minus_one_keeps_sb3s_meaning():
+    """Right outcome, not an error: -1 is SB3's 'as many gradient steps as env steps'."""
+    assert _tiny_model("MaskedDQN", gradient_steps=-1).gradient_steps == -1
+
+
+def _cartpole():
+    import gymnasium as gym
+
+    return gym.make("CartPole-v1")
+
+
+WRAPPER_CASES = [
+    ("on_illegal", "on_illegal must be 'raise' or 'collide', got 'x'"),
+    ("no masks", "CollisionFreeWrapper needs an env with action_masks()"),
+    ("epsilon -0.1", r"epsilon must be in [0, 1], got -0.1"),
+    ("epsilon nan", r"epsilon must be in [0, 1], got nan"),
+    ("loop breaker", "LoopBreaker needs an agent whose predict takes action_masks, got object"),
+    ("gain-first", "the gain-first rule needs a model with a gain head"),
+]
+
+
+@pytest.mark.parametrize("case, message", WRAPPER_CASES, ids=[c for c, _ in WRAPPER_CASES])
+def test_bad_wrapper_and_evaluation_settings_are_refused(case, message):
+    from sb3_pointcloud import CollisionFreeWrapper
+    from sb3_pointcloud.evaluation import EpsilonGreedy, GainFirst, LoopBreaker
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    build = {
+        "on_illegal": lambda: CollisionFreeWrapper(SearchCoverageEnv(sensor_resolution=(8, 6)), on_illegal="x"),
+        "no masks": lambda: CollisionFreeWrapper(_cartpole()),
+        "epsilon -0.1": lambda: EpsilonGreedy(object(), -0.1, 6),
+        "epsilon nan": lambda: EpsilonGreedy(object(), float("nan"), 6),
+        "loop breaker": lambda: LoopBreaker(object(), 6),
+        "gain-first": lambda: GainFirst(make_baseline("greedy", SearchCoverageEnv(sensor_resolution=(8, 6))), 1.0, 6),
+    }[case]
+    with pytest.raises(ValueError, match=re.escape(message)):
+        build()
+
+
+def _bad_zip(tmp_path, kind):
+    import zipfile
+
+    path = tmp_path / f"{kind}.zip"
+    if kind == "text":
+        path.write_text("hello")
+    elif kind != "missing":
+        with zipfile.ZipFile(path, "w") as z:
+            z.writestr("data" if kind == "bad json" else "other", "{not json")
+    return str(path)
+
+
+MODEL_FILE_CASES = [
+    (reader, kind, message)
+    for reader in ("load_model", "model_env_options", "load_agent")
+    for kind, message in (("missing", "does not exist"), ("text", "is not an SB3 model zip"),
+                          ("no data", "is not an SB3 model zip (no readable 'data' entry"),
+                          ("bad json", "is not an SB3 model zip (no readable 'data' entry"))
+]
+
+
+@pytest.mark.parametrize("reader, kind, message", MODEL_FILE_CASES, ids=[f"{r}-{k}" for r, k, _ in MODEL_FILE_CASES])
+def test_a_file_that_is_not_a_model_is_named_before_anything_is_unpickled(reader, kind, message, tmp_path):
+    from sb3_pointcloud import evaluation, model_files
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    path = _bad_zip(tmp_path, kind)
+    call = {"load_model": lambda: evaluation.load_model(path),
+            "model_env_options": lambda: model_files.model_env_options(path),
+            "load_agent": lambda: evaluation.load_agent(path, SearchCoverageEnv(sensor_resolution=(8, 6)))}[reader]
+    with pytest.raises(ValueError, match=re.escape(message)):
+        call()
+
+
+REPORT_CASES = [
+    ("t_interval", "t_interval needs at least one score, got an empty array"),
+    ("iqm", "iqm needs at least one score"),
+    ("probability_of_improvement", "probability_of_improvement (x) needs at least one score"),
+    ("staged_folder", "is a file, not a results folder: it is left as it is"),
+]
+
+
+@pytest.mark.parametrize("case, message", REPORT_CASES, ids=[c for c, _ in REPORT_CASES])
+def test_reports_refuse_nothing_to_report_and_a_file_in_place_of_their_folder(case, message, tmp_path):
+    from sb3_pointcloud import io, stats
+
+    (tmp_path / "afile").write_text("keep me")
+
+    def staged():
+        with io.staged_folder(str(tmp_path / "afile")):
+            pass
+
+    call = {"t_interval": lambda: stats.t_interval(np.array([])), "iqm": lambda: stats.iqm(np.array([])),
+            "probability_of_improvement": lambda: stats.probability_of_improvement(np.array([]), np.ones(3)),
+            "staged_folder": staged}[case]
+    with pytest.raises(ValueError, match=re.escape(message)):
+        call()
+    assert (tmp_path / "afile").read_text() == "keep me"
+
+
+WORKER_CASES = [
+    ({"heartbeat": 0}, "--heartbeat must be >= 1, got 0"),
+    ({"heartbeat": 5, "grace_period": 5}, "--grace-period (5 s) must exceed --heartbeat (5 s)"),
+    ({"grace_period": -1}, "--grace-period must be >= 1, got -1"),
+    ({"max_retry": -1}, "--max-retry must be >= 0, got -1"),
+    ({"n_trials": 0}, "--n-trials must be >= 1, got 0"),
+]
+
+
+@pytest.mark.parametrize("kw, message", WORKER_CASES, ids=[str(k) for k, _ in WORKER_CASES])
+def test_bad_study_worker_settings_are_refused(kw, message):
+    from types import SimpleNamespace
+
+    from sb3_pointcloud.study.settings import check_worker_args
+
+    args = SimpleNamespace(**{"heartbeat": 5, "grace_period": 60, "max_retry": 1, "n_trials": None, **kw})
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check_worker_args(args)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["evaluate", "--agents", "greedy", "--steps", "0"], "--steps must be >= 1, got 0"),
+    (["evaluate", "--agents", "greedy", "--episodes", "-3"], "--episodes must be >= 1, got -3"),
+    (["evaluate", "--agents", "greedy", "--gain-first", "-1"], "--gain-first must be a finite number of points >= 0"),
+    (["evaluate", "--agents", "greedy", "--gain-first", "nan"], "--gain-first must be a finite number of points >= 0"),
+    (["evaluate", "--agents", "greedy", "--seed", "-1"], "--seed must be >= 0"),
+    (["record-episode", "--agent", "greedy", "--seed", "-2"], "--seed must be >= 0"),
+    (["evaluate", "--agents", "missing.zip", "--episodes", "1", "--steps", "1"], "model file 'missing.zip' does not exist"),
+    (["evaluate", "--agents", "greedy", "--env", "NoSuch-v0", "--episodes", "1", "--steps", "1"], "--env 'NoSuch-v0'"),
+    (["record-episode", "--agent", "nosuch", "--steps", "2"], "--agent 'nosuch': unknown baseline 'nosuch'"),
+    (["plot-training", "missinglogs"], "no *monitor.csv under 'missinglogs'"),
+    (["train", "--algo", "rainbow", "--env", "NoSuch-v0"], "NoSuch-v0 not found in gym registry"),
+])
+def test_more_cli_mistakes_get_one_line(args, message, tmp_path):
+    out = _cli(*args, cwd=tmp_path)
+    assert out.returncode != 0 and message in out.stderr, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr
