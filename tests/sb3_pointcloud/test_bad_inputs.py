@@ -759,3 +759,61 @@ def test_more_cli_mistakes_get_one_line(args, message, tmp_path):
     out = _cli(*args, cwd=tmp_path)
     assert out.returncode != 0 and message in out.stderr, out.stderr[-2000:]
     assert "Traceback" not in out.stderr
+
+
+REDACT_CASES = [
+    ("--storage postgresql://ana:s3cret@db.lan/runs", "--storage postgresql://ana:***@db.lan/runs"),
+    ("postgresql+psycopg2://ana:s3cret@db.lan:5432/runs", "postgresql+psycopg2://ana:***@db.lan:5432/runs"),
+    ("mysql://root:s3cret@localhost/db", "mysql://root:***@localhost/db"),
+    ("a postgres://u:s3cret@h/d and b postgres://v:s3cret@h/e", "a postgres://u:***@h/d and b postgres://v:***@h/e"),
+    ("postgresql://ana@db.lan/runs", "postgresql://ana@db.lan/runs"),  # no password: unchanged
+    ("sqlite:///study.db", "sqlite:///study.db"),  # unchanged
+]
+
+
+@pytest.mark.parametrize("text, expected", REDACT_CASES, ids=[t for t, _ in REDACT_CASES])
+def test_passwords_in_urls_are_redacted_and_the_rest_is_kept(text, expected):
+    from sb3_pointcloud.credentials import redact
+
+    assert redact(text) == expected and "s3cret" not in redact(text)
+
+
+def test_a_postgres_password_moves_to_pgpassword_and_leaves_argv(monkeypatch):
+    from sb3_pointcloud.credentials import hide_storage_passwords
+
+    monkeypatch.delenv("PGPASSWORD", raising=False)
+    monkeypatch.setattr(sys, "argv", ["x", "--storage", "postgresql://ana:s3cret@h/d"])
+    out = hide_storage_passwords(["--storage", "postgresql://ana:s3cret@h/d"])
+    assert out == ["--storage", "postgresql://ana@h/d"] and os.environ["PGPASSWORD"] == "s3cret"
+    assert "s3cret" not in " ".join(sys.argv)
+    with pytest.raises(SystemExit, match="differs from PGPASSWORD"):
+        hide_storage_passwords(["--storage", "postgresql://ana:other@h/d"])
+
+
+JOURNAL_LINES = [b'{"op_code": 0, "worker_id": "a"}', b'{"op_code": 4, "worker_id": "a"}']
+JOURNAL_CASES = [
+    ("torn last line", b"\n".join(JOURNAL_LINES) + b'\n{"op_code": 5, "wor', [3]),
+    ("garbage line", JOURNAL_LINES[0] + b"\n\x00\x00garbage\n" + JOURNAL_LINES[1] + b"\n", [2]),
+    ("garbage and torn", JOURNAL_LINES[0] + b"\nnot json\n" + JOURNAL_LINES[1] + b"\n{", [2, 4]),
+    ("intact", b"\n".join(JOURNAL_LINES) + b"\n", []),
+    ("empty", b"", []),
+]
+
+
+@pytest.mark.parametrize("case, content, dropped", JOURNAL_CASES, ids=[c for c, _, _ in JOURNAL_CASES])
+def test_a_damaged_journal_loses_only_its_unreadable_records(case, content, dropped, tmp_path):
+    import warnings
+
+    from sb3_pointcloud.study.storage import repair_journal
+
+    path = tmp_path / "journal.log"
+    path.write_bytes(content)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert repair_journal(str(path)) == dropped
+    kept = [line for line in path.read_bytes().split(b"\n") if line]
+    assert kept == [line for line in JOURNAL_LINES if line in content]  # every whole record stays, in order
+    backups = list(tmp_path.glob("journal.log.damaged-*"))
+    assert len(backups) == (1 if dropped else 0) and len(caught) == (1 if dropped else 0)
+    if dropped:
+        assert backups[0].read_bytes() == content and f"line(s) {dropped}" in str(caught[0].message)
