@@ -5,15 +5,35 @@
 
 gives ``pretrained/<algo>/<env>_1/<env>.zip`` (the final model; SB3's zip holds no replay
 buffer) and ``pretrained/<algo>/<env>_1/<env>/{config.yml,args.yml}``, which ``enjoy -f
-pretrained`` reads. Nothing else of the run is copied.
+pretrained`` reads. Nothing else of the run is copied. The model is inference-only: the Adam
+moments in ``policy.optimizer.pth`` are dropped (their parameter groups stay, so SB3's exact-match
+load still works and a further ``learn`` starts Adam afresh), which halves the file.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import os
 import shutil
 import sys
+import zipfile
+
+
+def strip_optimizer(src: str, dest: str) -> None:
+    """Copy the SB3 zip ``src`` to ``dest`` with the optimizer's state (Adam's moments) emptied."""
+    import torch as th
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "policy.optimizer.pth":
+                state = th.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+                state["state"] = {}
+                buf = io.BytesIO()
+                th.save(state, buf)
+                data = buf.getvalue()
+            zout.writestr(item, data)
 
 
 def main() -> int:
@@ -32,7 +52,7 @@ def main() -> int:
     tmp = dest + ".tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(os.path.join(tmp, a.env))
-    shutil.copy2(model, os.path.join(tmp, f"{a.env}.zip"))
+    strip_optimizer(model, os.path.join(tmp, f"{a.env}.zip"))
     for name in ("config.yml", "args.yml"):
         shutil.copy2(os.path.join(stats, name), os.path.join(tmp, a.env, name))
     shutil.rmtree(dest, ignore_errors=True)

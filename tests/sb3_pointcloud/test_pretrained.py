@@ -21,6 +21,43 @@ def test_shipped_agent_is_laid_out_as_the_zoos_and_small():
     assert os.path.getsize(MODEL) < 5e6
 
 
+def test_shipped_agent_is_inference_only():
+    """scripts/ship_pretrained.py drops Adam's moments (issue 23: strip the optimizer state)."""
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(MODEL) as z:
+        state = th.load(io.BytesIO(z.read("policy.optimizer.pth")), weights_only=True)
+    assert state["state"] == {} and state["param_groups"]
+
+
+def test_stripping_the_optimizer_keeps_the_policy_and_sb3s_load(tmp_path):
+    import importlib.util
+
+    from stable_baselines3 import DQN
+
+    from sb3_pointcloud import Rainbow
+    from sb3_pointcloud.presets import TINY_ENV, TINY_EXTRACTOR
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    spec = importlib.util.spec_from_file_location("ship", os.path.join(ROOT, "scripts", "ship_pretrained.py"))
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    env = SearchCoverageEnv(**TINY_ENV)
+    model = Rainbow("PointCloudPolicy", env, buffer_size=200, learning_starts=20, batch_size=8, seed=0,
+                    policy_kwargs={"features_extractor_kwargs": TINY_EXTRACTOR, "net_arch": [16], "n_atoms": 11})
+    model.learn(40)  # Adam has moments now
+    model.save(tmp_path / "full.zip")
+    ship.strip_optimizer(str(tmp_path / "full.zip"), str(tmp_path / "lean.zip"))
+    assert os.path.getsize(tmp_path / "lean.zip") < os.path.getsize(tmp_path / "full.zip")
+    full, lean = Rainbow.load(tmp_path / "full.zip"), DQN.load(tmp_path / "lean.zip")  # exact-match load
+    obs, _ = env.reset(seed=3)
+    with th.no_grad():
+        np.testing.assert_array_equal(full.q_net(th.as_tensor(obs)[None]).numpy(), lean.q_net(th.as_tensor(obs)[None]).numpy())
+    assert lean.policy.optimizer.state_dict()["state"] == {}
+    Rainbow.load(tmp_path / "lean.zip", env=env).learn(10)  # training can go on from it, Adam afresh
+
+
 def test_plain_sb3_load_plays_a_masked_episode():
     import gymnasium as gym
     from stable_baselines3 import DQN
