@@ -34,18 +34,20 @@ bench: $(STAMP)
 # resumable: rerun the same command after a kill), then the paper's protocol (100 layouts x 100
 # steps) on each seed's final model, plain play (results/main_seeds/seed<S>), the report over
 # seeds against greedy (results/baselines; rliable IQM, probability of improvement), and the
-# test-time loop breaker's rows (results/main_seeds_break_loops).
+# same with the test-time gain-first rule at 4 points (results/main_seeds_gain_first).
 SEEDS ?= 0 1 2 3 4
-SEED_ZIPS = $(foreach s,$(SEEDS),logs/main_seeds/seed$(s).zip)
 EVAL      = $(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100 --overwrite
-# The seeds train side by side (one thread each: small tensors gain little from a second one).
+# The seeds train two at a time, one per core (one thread each: small tensors gain little from a
+# second one; more processes than cores only stretch each run's CPU time).
 train: $(STAMP)
 	mkdir -p logs
-	for s in $(SEEDS); do STEPS=$(STEPS) PY=$(PY) bash scripts/main_seeds.sh $$s > logs/main_seed$$s.log 2>&1 & done; wait
+	printf '%s\n' $(SEEDS) | xargs -P 2 -I{} sh -c 'STEPS=$(STEPS) PY=$(PY) bash scripts/main_seeds.sh {} > logs/main_seed{}.log 2>&1'
 	PY=$(PY) bash scripts/eval_seeds.sh $(SEEDS)
 	$(PY) scripts/main_report.py results/baselines $(foreach s,$(SEEDS),results/main_seeds/seed$(s)) \
 		--reference greedy --models '*seed*' --out results/main_seeds
-	$(EVAL) --out results/main_seeds_break_loops --break-loops --agents $(SEED_ZIPS)
+	for s in $(SEEDS); do $(EVAL) --gain-first 4 --agents logs/main_seeds/seed$$s.zip --out results/main_seeds_gain_first/seed$$s; done
+	$(PY) scripts/main_report.py results/baselines $(foreach s,$(SEEDS),results/main_seeds_gain_first/seed$(s)) \
+		--reference greedy --models '*seed*' --out results/main_seeds_gain_first
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -2,7 +2,7 @@
 - - - algo
     - rainbow
   - - conf_file
-    - /work/main/sb3_pointcloud/zoo_configs/rainbow.yml
+    - /work/exp/sb3_pointcloud/zoo_configs/rainbow.yml
   - - device
     - auto
   - - env
@@ -12,15 +12,15 @@
   - - eval_env_kwargs
     - null
   - - eval_episodes
-    - 10
+    - 5
   - - eval_freq
-    - 10000
+    - 5000
   - - gym_packages
     - []
   - - hyperparams
     - null
   - - log_folder
-    - logs/main_seeds/seed0
+    - logs/main_seeds/seed2
   - - log_interval
     - -1
   - - max_total_trials
@@ -34,7 +34,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - 80000
+    - 40000
   - - n_trials
     - 500
   - - no_optim_plots
@@ -56,7 +56,7 @@
   - - save_replay_buffer
     - false
   - - seed
-    - 0
+    - 2
   - - storage
     - null
   - - study_name

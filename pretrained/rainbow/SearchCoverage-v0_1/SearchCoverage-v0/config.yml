@@ -1,5 +1,9 @@
 !!python/object/apply:collections.OrderedDict
-- - - batch_size
+- - - aux_gain_coef
+    - 1.0
+  - - aux_gain_labels
+    - peek
+  - - batch_size
     - 32
   - - buffer_size
     - 100000
@@ -31,7 +35,7 @@
   - - n_steps
     - 3
   - - n_timesteps
-    - 80000.0
+    - 40000.0
   - - policy
     - PointCloudPolicy
   - - policy_kwargs
@@ -40,7 +44,7 @@
   - - prioritized
     - true
   - - replay_buffer_kwargs
-    - dict(alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0)
+    - dict(alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0, handle_timeout_termination=False)
   - - target_update_interval
     - 2000
   - - train_freq
