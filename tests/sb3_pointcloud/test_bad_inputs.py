@@ -115,6 +115,60 @@ ENV_CASES = [
     ({"render_mode": "human"}, "render_mode"),
 ]
 
+ENV_CASES_2 = [
+    ({"sensor_resolution": (0, 6)}, "sensor_resolution must be two positive integers, got (0, 6)"),
+    ({"sensor_resolution": (8,)}, "sensor_resolution must be a pair (width, height), got (8,)"),
+    ({"sensor_resolution": "abc"}, "sensor_resolution must be a pair (width, height), got 'abc'"),
+    ({"sensor_resolution": (8.5, 6)}, "sensor_resolution must be two positive integers"),
+    ({"sensor_fov": (0, 43)}, "sensor_fov (horizontal) must lie in (0, 180) degrees"),
+    ({"sensor_fov": (58, 190)}, "sensor_fov (vertical) must lie in (0, 180) degrees"),
+    ({"sensor_fov": 58}, "sensor_fov must be a pair, got 58"),
+    ({"n_targets": 1.5}, "n_targets must be an integer >= 0, got 1.5"),
+    ({"n_targets": True}, "n_targets must be an integer >= 0, got True"),
+    ({"n_targets": 500}, "does not fit scene 'one_room'"),
+    ({"n_obstacles": -1}, "n_obstacles must be an integer >= 0, got -1"),
+    ({"n_obstacles": 2.5}, "n_obstacles must be an integer >= 0, got 2.5"),
+    ({"n_obstacles": 10000}, "does not fit scene 'one_room'"),
+    ({"max_episode_steps": 0}, "max_episode_steps must be an integer >= 1, got 0"),
+    ({"max_episode_steps": -1}, "max_episode_steps must be an integer >= 1, got -1"),
+    ({"max_episode_steps": 2.5}, "max_episode_steps must be an integer >= 1, got 2.5"),
+    ({"depth_noise": -0.1}, "depth_noise must be a non-negative finite number, got -0.1"),
+    ({"depth_noise": float("nan")}, "depth_noise must be a non-negative finite number, got nan"),
+    ({"depth_noise": "0.1"}, "depth_noise must be a non-negative finite number, got '0.1'"),
+    ({"dropout": 1.0}, "dropout must lie in [0, 1), got 1.0"),
+    ({"dropout": -0.1}, "dropout must lie in [0, 1), got -0.1"),
+    ({"dropout": float("nan")}, "dropout must lie in [0, 1), got nan"),
+    ({"trail": True, "trail_decay": 0.0}, "trail_decay must lie in (0, 1], got 0.0"),
+    ({"trail": True, "trail_decay": 1.5}, "trail_decay must lie in (0, 1], got 1.5"),
+    ({"trail": True, "trail_points": -1}, "trail_points must be an integer >= 1, got -1"),
+    ({"trail": True, "trail_points": 2.5}, "trail_points must be an integer >= 1, got 2.5"),
+    ({"time_feature": True, "time_horizon": -5}, "time_horizon must be an integer >= 1, got -5"),
+    ({"time_feature": True, "time_horizon": 2.5}, "time_horizon must be an integer >= 1, got 2.5"),
+    ({"collision_reward": float("inf")}, "collision_reward must be a finite number, got inf"),
+    ({"collision_reward": "a"}, "collision_reward must be a finite number, got 'a'"),
+    ({"scene": "nosuch"}, "scene must be one of ('one_room', 'multi_room', 'clutter'), got 'nosuch'"),
+    ({"scene": 3}, "scene must be one of"),
+    ({"sensor_height": -1.0}, "sensor_height must be a positive finite number, got -1.0"),
+    ({"sensor_height": 0.0}, "sensor_height must be a positive finite number, got 0.0"),
+    ({"sensor_height": float("nan")}, "sensor_height must be a positive finite number, got nan"),
+    ({"target_height": 0.0}, "target_height must be a positive finite number, got 0.0"),
+    ({"wall_height": -1.0}, "wall_height must be a positive finite number, got -1.0"),
+    ({"max_points": 0}, "max_points must be an integer >= 1, got 0"),
+    ({"max_points": 1000.5}, "max_points must be an integer >= 1, got 1000.5"),
+    ({"max_points": True}, "max_points must be an integer >= 1, got True"),
+    ({"sensor_min_range": -1.0}, "sensor_min_range must be a positive finite number, got -1.0"),
+    ({"sensor_min_range": 5.0, "sensor_max_range": 4.0}, "sensor_max_range must exceed sensor_min_range, got 4.0 <= 5.0"),
+    ({"sensor_max_range": float("inf")}, "sensor_max_range must be a positive finite number, got inf"),
+    ({"sensor_pitch": 95.0}, "sensor_pitch must lie in (-90, 90) degrees, got 95.0"),
+    ({"sensor_pitch": float("nan")}, "sensor_pitch must lie in (-90, 90) degrees, got nan"),
+    ({"background_voxel": 0.0}, "background_voxel must be a positive finite number, got 0.0"),
+    ({"target_voxel": -0.1}, "target_voxel must be a positive finite number, got -0.1"),
+    ({"background_voxel": "x"}, "background_voxel must be a positive finite number, got 'x'"),
+    ({"render_mode": "rgb"}, "render_mode must be None or one of ['rgb_array'], got 'rgb'"),
+    ({"render_mode": 1}, "render_mode must be None or one of ['rgb_array'], got 1"),
+]
+ENV_CASES += ENV_CASES_2  # every constructor argument, checked by test_bad_env_arguments_name_the_argument
+
 
 @pytest.mark.parametrize("kwargs, message", ENV_CASES, ids=[str(k) for k, _ in ENV_CASES])
 def test_bad_env_arguments_name_the_argument(kwargs, message):
@@ -162,6 +216,16 @@ RESET_CASES = [
     ({"target": [(3, 3)]}, "reset options must be among"),
 ]
 
+RESET_CASES_2 = [
+    (5, "reset options must be a dict with keys among ['obstacles', 'pose', 'targets'], got 5"),
+    ([("pose", (1, 1, 0))], "reset options must be a dict"),
+    ({"pose": (1, 1, -1)}, "options['pose'] must be a free cell and a heading in 0..3"),
+    ({"pose": (100, 1, 0)}, "options['pose'] must be a free cell and a heading in 0..3"),
+    ({"targets": [(100, 1)]}, "options['targets'] must be free cells inside the 13x13 grid"),
+    ({"targets": [(-1, 1)]}, "options['targets'] must be free cells inside the 13x13 grid"),
+]
+RESET_CASES += RESET_CASES_2  # options of any type, checked by test_bad_reset_options_name_the_option
+
 
 @pytest.mark.parametrize("options, message", RESET_CASES, ids=[str(o) for o, _ in RESET_CASES])
 def test_bad_reset_options_name_the_option(options, message):
@@ -185,6 +249,26 @@ EXTRACTOR_CASES = [
     ({"space": "dict"}, "observation_space must be a Box"),
 ]
 
+EXTRACTOR_CASES_2 = [
+    ({"k": 2.5}, "k must be >= 1 (a whole number), got 2.5"),
+    ({"k": True}, "k must be >= 1 (a whole number), got True"),
+    ({"k": -1}, "k must be >= 1 (a whole number), got -1"),
+    ({"arch": "Cs32h0"}, "needs h<heads> with heads >= 1"),
+    ({"arch": ""}, "arch must be a string"),
+    ({"arch": "C"}, "needs at least one s<samples>"),
+    ({"arch": 5}, "arch must be a string"),
+    ({"embed_dim": True}, "embed_dim must be a positive integer, got True"),
+    ({"attn_dim": 2.5}, "attn_dim must be a positive integer, got 2.5"),
+    ({"egocentric": "yes"}, "egocentric must be True or False, got 'yes'"),
+    ({"fps_ordered": 1}, "fps_ordered must be True or False, got 1"),
+    ({"bf16": None}, "bf16 must be True or False, got None"),
+    ({"block_dims": 64}, "block_dims must be a tuple of widths, one per block, got 64"),
+    ({"n_attn_layers": -1}, "n_attn_layers must be a positive integer, got -1"),
+    ({"space": "1-D"}, "observation_space must be a Box (N, C)"),
+    ({"space": "discrete"}, "observation_space must be a Box (N, C), got Discrete(3)"),
+]
+EXTRACTOR_CASES += EXTRACTOR_CASES_2  # every argument, checked by test_bad_extractor_settings_are_refused_at_construction
+
 
 @pytest.mark.parametrize("kwargs, message", EXTRACTOR_CASES, ids=[str(k) for k, _ in EXTRACTOR_CASES])
 def test_bad_extractor_settings_are_refused_at_construction(kwargs, message):
@@ -192,8 +276,10 @@ def test_bad_extractor_settings_are_refused_at_construction(kwargs, message):
 
     from sb3_pointcloud import PointCloudExtractor
 
+    kwargs = dict(kwargs)
     space = {"float64": spaces.Box(-1, 1, (513, 11), np.float64), "2 channels": spaces.Box(-1, 1, (513, 2), np.float32),
-             "dict": spaces.Dict({"a": spaces.Box(-1, 1, (513, 11), np.float32)})}.get(
+             "dict": spaces.Dict({"a": spaces.Box(-1, 1, (513, 11), np.float32)}),
+             "1-D": spaces.Box(-1, 1, (513,), np.float32), "discrete": spaces.Discrete(3)}.get(
         kwargs.pop("space", None), spaces.Box(-1, 1, (513, 11), np.float32))
     settings = {"arch": "Cs32h4", "k": 20, "embed_dim": 32, "block_dims": (64,), "attn_dim": 64, **kwargs}
     with pytest.raises(ValueError, match=re.escape(message)):
@@ -393,66 +479,7 @@ def test_the_cli_prints_one_line_not_a_traceback(args, message, tmp_path):
 # us, the reports and the CLI. Each case expects a clear error that names the argument, or, where
 # marked, the outcome that is right.
 
-ENV_CASES_2 = [
-    ({"sensor_resolution": (0, 6)}, "sensor_resolution must be two positive integers, got (0, 6)"),
-    ({"sensor_resolution": (8,)}, "sensor_resolution must be a pair (width, height), got (8,)"),
-    ({"sensor_resolution": "abc"}, "sensor_resolution must be a pair (width, height), got 'abc'"),
-    ({"sensor_resolution": (8.5, 6)}, "sensor_resolution must be two positive integers"),
-    ({"sensor_fov": (0, 43)}, "sensor_fov (horizontal) must lie in (0, 180) degrees"),
-    ({"sensor_fov": (58, 190)}, "sensor_fov (vertical) must lie in (0, 180) degrees"),
-    ({"sensor_fov": 58}, "sensor_fov must be a pair, got 58"),
-    ({"n_targets": 1.5}, "n_targets must be an integer >= 0, got 1.5"),
-    ({"n_targets": True}, "n_targets must be an integer >= 0, got True"),
-    ({"n_targets": 500}, "does not fit scene 'one_room'"),
-    ({"n_obstacles": -1}, "n_obstacles must be an integer >= 0, got -1"),
-    ({"n_obstacles": 2.5}, "n_obstacles must be an integer >= 0, got 2.5"),
-    ({"n_obstacles": 10000}, "does not fit scene 'one_room'"),
-    ({"max_episode_steps": 0}, "max_episode_steps must be an integer >= 1, got 0"),
-    ({"max_episode_steps": -1}, "max_episode_steps must be an integer >= 1, got -1"),
-    ({"max_episode_steps": 2.5}, "max_episode_steps must be an integer >= 1, got 2.5"),
-    ({"depth_noise": -0.1}, "depth_noise must be a non-negative finite number, got -0.1"),
-    ({"depth_noise": float("nan")}, "depth_noise must be a non-negative finite number, got nan"),
-    ({"depth_noise": "0.1"}, "depth_noise must be a non-negative finite number, got '0.1'"),
-    ({"dropout": 1.0}, "dropout must lie in [0, 1), got 1.0"),
-    ({"dropout": -0.1}, "dropout must lie in [0, 1), got -0.1"),
-    ({"dropout": float("nan")}, "dropout must lie in [0, 1), got nan"),
-    ({"trail": True, "trail_decay": 0.0}, "trail_decay must lie in (0, 1], got 0.0"),
-    ({"trail": True, "trail_decay": 1.5}, "trail_decay must lie in (0, 1], got 1.5"),
-    ({"trail": True, "trail_points": -1}, "trail_points must be an integer >= 1, got -1"),
-    ({"trail": True, "trail_points": 2.5}, "trail_points must be an integer >= 1, got 2.5"),
-    ({"time_feature": True, "time_horizon": -5}, "time_horizon must be an integer >= 1, got -5"),
-    ({"time_feature": True, "time_horizon": 2.5}, "time_horizon must be an integer >= 1, got 2.5"),
-    ({"collision_reward": float("inf")}, "collision_reward must be a finite number, got inf"),
-    ({"collision_reward": "a"}, "collision_reward must be a finite number, got 'a'"),
-    ({"scene": "nosuch"}, "scene must be one of ('one_room', 'multi_room', 'clutter'), got 'nosuch'"),
-    ({"scene": 3}, "scene must be one of"),
-    ({"sensor_height": -1.0}, "sensor_height must be a positive finite number, got -1.0"),
-    ({"sensor_height": 0.0}, "sensor_height must be a positive finite number, got 0.0"),
-    ({"sensor_height": float("nan")}, "sensor_height must be a positive finite number, got nan"),
-    ({"target_height": 0.0}, "target_height must be a positive finite number, got 0.0"),
-    ({"wall_height": -1.0}, "wall_height must be a positive finite number, got -1.0"),
-    ({"max_points": 0}, "max_points must be an integer >= 1, got 0"),
-    ({"max_points": 1000.5}, "max_points must be an integer >= 1, got 1000.5"),
-    ({"max_points": True}, "max_points must be an integer >= 1, got True"),
-    ({"sensor_min_range": -1.0}, "sensor_min_range must be a positive finite number, got -1.0"),
-    ({"sensor_min_range": 5.0, "sensor_max_range": 4.0}, "sensor_max_range must exceed sensor_min_range, got 4.0 <= 5.0"),
-    ({"sensor_max_range": float("inf")}, "sensor_max_range must be a positive finite number, got inf"),
-    ({"sensor_pitch": 95.0}, "sensor_pitch must lie in (-90, 90) degrees, got 95.0"),
-    ({"sensor_pitch": float("nan")}, "sensor_pitch must lie in (-90, 90) degrees, got nan"),
-    ({"background_voxel": 0.0}, "background_voxel must be a positive finite number, got 0.0"),
-    ({"target_voxel": -0.1}, "target_voxel must be a positive finite number, got -0.1"),
-    ({"background_voxel": "x"}, "background_voxel must be a positive finite number, got 'x'"),
-    ({"render_mode": "rgb"}, "render_mode must be None or one of ['rgb_array'], got 'rgb'"),
-    ({"render_mode": 1}, "render_mode must be None or one of ['rgb_array'], got 1"),
-]
 
-
-@pytest.mark.parametrize("kwargs, message", ENV_CASES_2, ids=[str(k) for k, _ in ENV_CASES_2])
-def test_every_env_argument_is_checked_with_its_name_and_value(kwargs, message):
-    from search_coverage_envs.search_coverage import SearchCoverageEnv
-
-    with pytest.raises(ValueError, match=re.escape(message)):
-        SearchCoverageEnv(**{"sensor_resolution": (8, 6), **kwargs})
 
 
 def test_an_env_without_targets_is_a_valid_pure_exploration_env():
@@ -490,57 +517,10 @@ def test_step_before_reset_says_to_call_reset():
         SearchCoverageEnv(sensor_resolution=(8, 6)).step(0)
 
 
-RESET_CASES_2 = [
-    (5, "reset options must be a dict with keys among ['obstacles', 'pose', 'targets'], got 5"),
-    ([("pose", (1, 1, 0))], "reset options must be a dict"),
-    ({"pose": (1, 1, -1)}, "options['pose'] must be a free cell and a heading in 0..3"),
-    ({"pose": (100, 1, 0)}, "options['pose'] must be a free cell and a heading in 0..3"),
-    ({"targets": [(100, 1)]}, "options['targets'] must be free cells inside the 13x13 grid"),
-    ({"targets": [(-1, 1)]}, "options['targets'] must be free cells inside the 13x13 grid"),
-]
 
 
-@pytest.mark.parametrize("options, message", RESET_CASES_2, ids=[str(o) for o, _ in RESET_CASES_2])
-def test_bad_reset_options_of_any_type_are_refused(options, message):
-    from search_coverage_envs.search_coverage import SearchCoverageEnv
-
-    env = SearchCoverageEnv(sensor_resolution=(8, 6))
-    with pytest.raises(ValueError, match=re.escape(message)):
-        env.reset(seed=0, options=options)
 
 
-EXTRACTOR_CASES_2 = [
-    ({"k": 2.5}, "k must be >= 1 (a whole number), got 2.5"),
-    ({"k": True}, "k must be >= 1 (a whole number), got True"),
-    ({"k": -1}, "k must be >= 1 (a whole number), got -1"),
-    ({"arch": "Cs32h0"}, "needs h<heads> with heads >= 1"),
-    ({"arch": ""}, "arch must be a string"),
-    ({"arch": "C"}, "needs at least one s<samples>"),
-    ({"arch": 5}, "arch must be a string"),
-    ({"embed_dim": True}, "embed_dim must be a positive integer, got True"),
-    ({"attn_dim": 2.5}, "attn_dim must be a positive integer, got 2.5"),
-    ({"egocentric": "yes"}, "egocentric must be True or False, got 'yes'"),
-    ({"fps_ordered": 1}, "fps_ordered must be True or False, got 1"),
-    ({"bf16": None}, "bf16 must be True or False, got None"),
-    ({"block_dims": 64}, "block_dims must be a tuple of widths, one per block, got 64"),
-    ({"n_attn_layers": -1}, "n_attn_layers must be a positive integer, got -1"),
-    ({"space": "1-D"}, "observation_space must be a Box (N, C)"),
-    ({"space": "discrete"}, "observation_space must be a Box (N, C), got Discrete(3)"),
-]
-
-
-@pytest.mark.parametrize("kwargs, message", EXTRACTOR_CASES_2, ids=[str(k) for k, _ in EXTRACTOR_CASES_2])
-def test_every_extractor_argument_is_checked(kwargs, message):
-    from gymnasium import spaces
-
-    from sb3_pointcloud import PointCloudExtractor
-
-    kwargs = dict(kwargs)
-    space = {"1-D": spaces.Box(-1, 1, (513,), np.float32), "discrete": spaces.Discrete(3)}.get(
-        kwargs.pop("space", None), spaces.Box(-1, 1, (513, 11), np.float32))
-    settings = {"arch": "Cs32h4", "k": 20, "embed_dim": 32, "block_dims": (64,), "attn_dim": 64, **kwargs}
-    with pytest.raises(ValueError, match=re.escape(message)):
-        PointCloudExtractor(space, **settings)
 
 
 POLICY_CASES = [
