@@ -103,12 +103,16 @@ def _work_left(study, n_grid: int) -> bool:
 
 
 def _holder(study, trial) -> int | None:
-    """The number of another trial that holds this trial's grid point (running or complete)."""
+    """The number of another trial that holds this trial's grid point: a complete one, or a
+    running one with a lower number. Two workers whose samplers read the storage at the same
+    moment can both take the same free point; the earlier trial keeps it and the later one
+    yields, so that exactly one of them runs it (were each to yield to the other, both would be
+    pruned and the point never run)."""
     from optuna.trial import TrialState
 
     grid_id = study._storage.get_trial_system_attrs(trial._trial_id).get("grid_id")
     for t in _trials_by_grid(study, (TrialState.COMPLETE, TrialState.RUNNING)).get(grid_id, []):
-        if t._trial_id != trial._trial_id:
+        if t._trial_id != trial._trial_id and (t.state == TrialState.COMPLETE or t.number < trial.number):
             return t.number
     return None
 

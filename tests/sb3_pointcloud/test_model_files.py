@@ -39,9 +39,35 @@ def test_option_sets_of_one_channel_count_are_told_apart(tmp_path):
     assert env.observation_space.shape == Rainbow.load(b, buffer_size=1).observation_space.shape
 
 
-def test_a_zip_saved_before_options_were_recorded_decodes_them_from_the_shape():
-    assert "env_options" not in saved_data(PRETRAINED)
-    assert model_env_options(PRETRAINED, steps=100) == {"trail": True, "time_feature": True, "time_horizon": 100}
+def _without_env_options(path, out):
+    """The zip as SB3 models saved before a114abf were: the same, less the ``env_options`` entry."""
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.infolist():
+            content = src.read(item)
+            if item.filename == "data":
+                data = json.loads(content)
+                del data["env_options"]
+                content = json.dumps(data)
+            dst.writestr(item, content)
+    return out
+
+
+def test_a_zip_saved_before_options_were_recorded_decodes_them_from_the_shape(tmp_path):
+    # The shipped agent was such a zip until it was re-shipped with its options recorded, so
+    # the old form is rebuilt here from a fresh save.
+    new = _saved(tmp_path, "new", trail=True, max_points=512)
+    old = _without_env_options(new, str(tmp_path / "old.zip"))
+    assert "env_options" in saved_data(new)
+    assert "env_options" not in saved_data(old)
+    assert model_env_options(old, steps=100) == {"trail": True, "time_feature": True, "time_horizon": 100}
+    assert Rainbow.load(old, buffer_size=1).observation_space == Rainbow.load(new, buffer_size=1).observation_space
+
+
+def test_the_shipped_agent_records_its_options():
+    assert "env_options" in saved_data(PRETRAINED)
+    options = model_env_options(PRETRAINED, steps=100)
+    assert {k: options[k] for k in ("trail", "time_feature", "time_horizon")} == \
+        {"trail": True, "time_feature": True, "time_horizon": 100}
 
 
 class _Boom:

@@ -97,12 +97,14 @@ def test_study_grid_on_postgres_with_two_workers(postgres_url, tmp_path):
     cmd = _study(tmp_path, "--storage", postgres_url, "--study-name", "grid", "--heartbeat", "2", "--grace-period", "10")
     procs = [subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
              for _ in range(2)]
+    outs = []
     for p in procs:
         out, _ = p.communicate(timeout=600)
         assert p.returncode == 0, out[-3000:]
+        outs.append(out[-3000:])
     study = optuna.load_study(study_name="grid", storage=postgres_url)
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert sorted(t.params["arch"] for t in done) == ["Cs32h1", "Cs32h2"]
+    assert sorted(t.params["arch"] for t in done) == ["Cs32h1", "Cs32h2"], ([t.state for t in study.trials], outs)
     assert all(len(t.user_attrs["finals"]) == 2 for t in done)
 
 

@@ -216,6 +216,28 @@ def test_grid_order_holds_after_a_failed_trial_and_its_retry():
     assert seen == [grid[0], grid[1], grid[1], *grid[2:]]
 
 
+def test_two_trials_that_raced_for_one_point_leave_it_to_exactly_one():
+    """Two workers' samplers that read the storage at once both take the first free point; the
+    earlier trial keeps it, the later yields (before, each yielded to the other and both were
+    pruned, so a study on PostgreSQL could end with no point run)."""
+    import optuna
+
+    from sb3_pointcloud.study.worker import _holder
+
+    study = optuna.create_study()
+    first, second = study.ask(), study.ask()
+    for trial in (first, second):  # what the sampler wrote in both, having read no grid_id in the other
+        study._storage.set_trial_system_attr(trial._trial_id, "grid_id", 0)
+    assert _holder(study, first) is None and _holder(study, second) == first.number
+    study.tell(first, 1.0)
+    third = study.ask()
+    study._storage.set_trial_system_attr(third._trial_id, "grid_id", 0)
+    assert _holder(study, third) == first.number  # a complete point is held whatever the numbers
+    other = study.ask()
+    study._storage.set_trial_system_attr(other._trial_id, "grid_id", 1)
+    assert _holder(study, other) is None
+
+
 def _run(arch, seed, finals, evals):
     return {"params": {"arch": arch, "seed": seed}, "finals": finals, "aucs": [f / 2 for f in finals],
             "curve": {"eval_steps": [1, 2], "eval_mean": evals, "train_steps": [1, 2], "train_return_ema99": evals},
