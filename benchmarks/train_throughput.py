@@ -14,12 +14,13 @@ CPU preset, C51, PER, 3-step returns, masks, the env options) directly from the 
 - priorities: ``replay_buffer.update_priorities``;
 - other: callbacks, logging, SB3's loop.
 
-    python benchmarks/train_throughput.py --repeats 3 [--json out.json]
+    python benchmarks/train_throughput.py --repeats 3 [--set aux_gain_peek_fraction=0.25] [--json out.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import statistics
 import time
 from collections import defaultdict
@@ -48,7 +49,7 @@ def _timed(obj, name: str, bucket: str, acc: dict) -> None:
     setattr(obj, name, wrapper)
 
 
-def build(seed: int, learning_starts: int):
+def build(seed: int, learning_starts: int, overrides: dict | None = None):
     conf = yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))["SearchCoverage-v0"]
     env_kwargs = conf.get("env_kwargs", {})
     env = DummyVecEnv([lambda: CollisionFreeWrapper(gym.make("SearchCoverage-v0", **env_kwargs))])
@@ -57,6 +58,7 @@ def build(seed: int, learning_starts: int):
     kw.update(learning_starts=learning_starts, seed=seed,
               policy_kwargs=eval(conf["policy_kwargs"], {"dict": dict}),  # noqa: S307 - our YAML
               replay_buffer_kwargs=eval(conf["replay_buffer_kwargs"], {"dict": dict}))  # noqa: S307
+    kw.update(overrides or {})
     # The static views of every pose are cast once per process (about 15 s); a long run pays that
     # once, so warm them here rather than time it. (A benchmark may reach into the env.)
     base = env.envs[0].unwrapped
@@ -71,7 +73,7 @@ def build(seed: int, learning_starts: int):
 
 
 def run(args) -> dict:
-    model = build(args.seed, args.warmup)
+    model = build(args.seed, args.warmup, dict(args.set or []))
     model.learn(args.warmup + 1)  # fill, past learning_starts, and compile nothing
     acc: dict[str, float] = defaultdict(float)
     inner: dict[str, float] = defaultdict(float)
@@ -99,6 +101,16 @@ def run(args) -> dict:
     return {"env_steps_per_s": args.steps / total, **{f"ms_per_step/{k}": 1e3 * v / args.steps for k, v in parts.items()}}
 
 
+def _assignment(text: str) -> tuple[str, object]:
+    name, sep, value = text.partition("=")
+    if not sep or not name.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return name, ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a Python literal") from None
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=2000, help="timed env steps after the warm-up")
@@ -106,6 +118,9 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", action="append", type=_assignment, metavar="NAME=VALUE",
+                   help="override one of the config's algorithm arguments (a Python literal), e.g. "
+                        "aux_gain_peek_fraction=0.25 (repeatable)")
     p.add_argument("--json", default=None)
     args = p.parse_args()
     if args.threads:

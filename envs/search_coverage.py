@@ -236,7 +236,7 @@ class SearchCoverageEnv(gym.Env):
         self._scan_seed = 0
         self._first_target_step = -1
         self._last_export: tuple[np.ndarray, np.ndarray, int] | None = None
-        self._peek_memo: dict[tuple[int, int, int], np.ndarray] = {}
+        self._peek_memo: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._visits: dict[tuple[int, int], int] = {}  # cell -> step of its last visit (trail)
         self.trajectory: list[tuple[int, int, int]] = []
 
@@ -262,6 +262,7 @@ class SearchCoverageEnv(gym.Env):
         self._blocked = occupancy(self.static, layout.targets, layout.obstacles)
         self.view.set_layout(layout)
         self.map.clear()
+        self._peek_memo = {}  # scans of the last layout
         self._pose = layout.pose
         self._t = 0
         self._done = False
@@ -312,13 +313,16 @@ class SearchCoverageEnv(gym.Env):
         return self._reward(self.map.class_counts(self.map.new_keys(self._peek_scan(pose))))
 
     def _peek_scan(self, pose) -> np.ndarray:
+        return self._scan(pose)[0]
+
+    def _scan(self, pose) -> tuple[np.ndarray, np.ndarray]:
         # Until the next step changes the map (or the scan seed), a pose's scan is the same:
-        # memoised, so look-ahead over many paths scans each pose once.
-        keys = self._peek_memo.get(pose)
-        if keys is None:
-            keys, _ = self.view.scan(pose, self._scan_rng())
-            self._peek_memo[pose] = keys
-        return keys
+        # memoised, so look-ahead over many paths scans each pose once, and the step that
+        # follows a peek reuses the peeked pose's scan.
+        scan = self._peek_memo.get(pose)
+        if scan is None:
+            scan = self._peek_memo[pose] = self.view.scan(pose, self._scan_rng())
+        return scan
 
     def peek_path(self, actions) -> float:
         """The total reward that ``step``-ing through ``actions`` would return, changing nothing.
@@ -396,7 +400,7 @@ class SearchCoverageEnv(gym.Env):
         return np.random.default_rng(self._scan_seed) if self.config.sensor.noisy else None
 
     def _scan_into_map(self, pose) -> np.ndarray:
-        keys, reps = self.view.scan(pose, self._scan_rng())
+        keys, reps = self._scan(pose)
         self._scan_seed = int(self.np_random.integers(2**63))
         self._peek_memo = {}
         self._last_export = None

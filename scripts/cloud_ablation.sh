@@ -10,15 +10,20 @@ cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 STEPS=${STEPS:-40000}
 variant=$1; seed=$2
+# Every variant sets both switches itself, so that it means the same whatever the YAML's default
+# is (plain TD until 5b8fa7e, peek_term since).
 RB="alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0"
+BOOT=("replay_buffer_kwargs:dict($RB, handle_timeout_termination=True)")   # time limits bootstrap
+TERM=("replay_buffer_kwargs:dict($RB, handle_timeout_termination=False)")  # time limits as terminals
+PEEK=(aux_gain_coef:1.0 "aux_gain_labels:'peek'")                          # simulator-only labels
 case "$variant" in
-    base) params=() ;;                                                     # plain TD, the default
-    term) params=("replay_buffer_kwargs:dict($RB, handle_timeout_termination=False)") ;;
-    peek) params=(aux_gain_coef:1.0 "aux_gain_labels:'peek'") ;;           # simulator-only labels
-    peek_term) params=(aux_gain_coef:1.0 "aux_gain_labels:'peek'"
-                       "replay_buffer_kwargs:dict($RB, handle_timeout_termination=False)") ;;
-    reward) params=(aux_gain_coef:1.0 "aux_gain_labels:'reward'") ;;       # labels every transition has
-    nstep10_peek) params=(n_steps:10 aux_gain_coef:1.0 "aux_gain_labels:'peek'") ;;
+    base) params=(aux_gain_coef:0.0 "${BOOT[@]}") ;;                       # plain TD, the old default
+    term) params=(aux_gain_coef:0.0 "${TERM[@]}") ;;
+    peek) params=("${PEEK[@]}" "${BOOT[@]}") ;;
+    peek_term) params=("${PEEK[@]}" "${TERM[@]}") ;;                      # the default since 5b8fa7e
+    peek_term_f25) params=("${PEEK[@]}" aux_gain_peek_fraction:0.25 "${TERM[@]}") ;;  # peek at 1 step in 4
+    reward) params=(aux_gain_coef:1.0 "aux_gain_labels:'reward'" "${BOOT[@]}") ;;  # labels every transition has
+    nstep10_peek) params=(n_steps:10 "${PEEK[@]}" "${BOOT[@]}") ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 run=logs/cloud_ablation/$variant/seed$seed

@@ -21,6 +21,9 @@ Two switches reach past plain TD, both off by default:
   same features as the Q head. ``aux_gain_labels="peek"``: g_a is the env's ``peek(a)`` for
   all six actions, asked at every rollout step (simulator-only labels, training only; 0 for
   an illegal action); ``"reward"``: the reward of the action taken, which every transition has.
+  ``aux_gain_peek_fraction`` < 1 asks ``peek`` at only that fraction of the rollout steps,
+  drawn at random (a generator of its own, seeded from ``seed``); the other transitions carry
+  no gain label. The six scans per step are a large part of a training step's cost on a CPU.
   The deployed policy acts on Q alone and sees only its observation either way.
 - Time limits as terminals: ``replay_buffer_kwargs={"handle_timeout_termination": False}``.
   Right when the time left is in the observation (``time_feature=True``), as Pardo et al.
@@ -84,7 +87,8 @@ class Rainbow(MaskedAlgorithm, DQN):
                  target_update_interval: int = 8_000, exploration_initial_eps: float = 1.0,
                  exploration_final_eps: float = 0.0, max_grad_norm: float = 10.0, n_steps: int = 3,
                  prioritized: bool = True, double_q: bool = True, policy_kwargs: dict | None = None,
-                 aux_gain_coef: float = 0.0, aux_gain_labels: str = "peek", **kwargs) -> None:
+                 aux_gain_coef: float = 0.0, aux_gain_labels: str = "peek", aux_gain_peek_fraction: float = 1.0,
+                 **kwargs) -> None:
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("optimizer_kwargs", {"eps": 1.5e-4})
         if isinstance(aux_gain_coef, bool) or not isinstance(aux_gain_coef, (int, float)) \
@@ -92,7 +96,11 @@ class Rainbow(MaskedAlgorithm, DQN):
             raise ValueError(f"aux_gain_coef must be a finite number >= 0, got {aux_gain_coef!r}")
         if aux_gain_labels not in ("peek", "reward"):
             raise ValueError(f"aux_gain_labels must be 'peek' or 'reward', got {aux_gain_labels!r}")
+        if isinstance(aux_gain_peek_fraction, bool) or not isinstance(aux_gain_peek_fraction, (int, float)) \
+                or not 0 < aux_gain_peek_fraction <= 1:
+            raise ValueError(f"aux_gain_peek_fraction must be a number in (0, 1], got {aux_gain_peek_fraction!r}")
         self.aux_gain_coef, self.aux_gain_labels = float(aux_gain_coef), aux_gain_labels
+        self.aux_gain_peek_fraction = float(aux_gain_peek_fraction)
         if self.aux_gain_coef > 0:
             policy_kwargs["aux_gain"] = True
             kwargs["replay_buffer_kwargs"] = {**(kwargs.get("replay_buffer_kwargs") or {}), "gain_labels": aux_gain_labels}
@@ -127,10 +135,21 @@ class Rainbow(MaskedAlgorithm, DQN):
             _, head = self.q_net.logits_and_gains(obs_t)
         return np.expm1(head.float().cpu().numpy())
 
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_peek_rng"]
+
     def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1):
-        if self.aux_gain_coef > 0 and self.aux_gain_labels == "peek":
+        if self.aux_gain_coef > 0 and self.aux_gain_labels == "peek" and self._peek_now():
             self.replay_buffer.stage_gains(self._peek_gains())
         return super()._sample_action(learning_starts, action_noise, n_envs)
+
+    def _peek_now(self) -> bool:
+        """Whether this rollout step gets peek labels (always at a fraction of 1, drawing nothing)."""
+        if self.aux_gain_peek_fraction >= 1:
+            return True
+        if getattr(self, "_peek_rng", None) is None:  # also after a load: the generator is not saved
+            self._peek_rng = np.random.default_rng(None if self.seed is None else (self.seed, 23))
+        return bool(self._peek_rng.random() < self.aux_gain_peek_fraction)
 
     def _peek_gains(self) -> np.ndarray:
         """(n_envs, A): the reward each action would bring now (the env's ``peek``), 0 where illegal."""

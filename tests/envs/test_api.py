@@ -105,6 +105,30 @@ def test_peek_with_noise_equals_step():
         assert r == expected
 
 
+@pytest.mark.parametrize("noise", [{}, {"depth_noise": 0.02, "dropout": 0.1}], ids=["exact", "noisy"])
+def test_peeking_before_each_step_changes_no_observation_or_reward(noise):
+    """The step after a peek reuses the peeked pose's scan: the episode must be the one an env
+    that never peeks plays, over a reset too (where an old layout's scans must not be reused)."""
+    plain, peeking = SearchCoverageEnv(**noise, **SMALL), SearchCoverageEnv(**noise, **SMALL)
+    rng = np.random.default_rng(3)
+    options = None
+    for episode in range(2):
+        a_obs, _ = plain.reset(seed=10 + episode, options=options)
+        b_obs, _ = peeking.reset(seed=10 + episode, options=options)
+        np.testing.assert_array_equal(a_obs, b_obs)
+        for _ in range(12):
+            a = int(rng.choice(np.flatnonzero(plain.action_masks())))
+            peeks = [peeking.peek(b) for b in range(6)]
+            a_obs, ra, *_ = plain.step(a)
+            b_obs, rb, *_ = peeking.step(a)
+            assert ra == rb == peeks[a]
+            np.testing.assert_array_equal(a_obs, b_obs)
+        for b in range(6):  # peeks left in the memo when the episode ends, the turns among them
+            peeking.peek(b)
+        x, y, heading = peeking.pose
+        options = {"pose": (x, y, (heading + 1) % 4)}  # a peeked pose, in the next episode's layout
+
+
 def test_reward_is_the_difference_of_info_counts(rng):
     env = SearchCoverageEnv(**SMALL)
     _, info = env.reset(seed=0)
