@@ -25,10 +25,14 @@ from sb3_pointcloud.io import atomic_write
 
 SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward labels",
            "peek": "TD + simulator labels (peek)", "peek_term": "TD + simulator labels (peek)",
-           "nstep10_peek": "TD + simulator labels (peek)"}
+           "nstep10_peek": "TD + simulator labels (peek)", "peek_term_f25": "TD + simulator labels (peek, 1 step in 4)",
+           "peek_term_main": "TD + simulator labels (peek)"}
 DESCRIPTION = {"base": "the shipped config (time limits bootstrap)", "term": "time limits as terminals",
                "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
+               "peek_term_main": "peek_term retrained: the protocol's main seeds (results/main_seeds)",
+               "peek_term_f25": "peek_term with peek at a random 25 % of the steps",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
+DEFAULT = "peek_term"  # the shipped config since 5b8fa7e
 
 
 def cpu_seconds(path: str) -> float:
@@ -51,6 +55,16 @@ def collect(root: str) -> dict:
     return out
 
 
+def _against(runs: dict, ref: str, variant: str, finals: np.ndarray, aucs: np.ndarray) -> tuple[float, float] | None:
+    """rliable's probability of improvement of ``variant`` over ``ref`` (step 100, area), or None."""
+    other = runs.get(ref, {})
+    if variant == ref or not other:
+        return None
+    ref_f = np.stack([other[s]["final"] for s in sorted(other)])
+    ref_a = np.stack([other[s]["auc"] for s in sorted(other)])
+    return stats.probability_of_improvement(finals, ref_f)[0], stats.probability_of_improvement(aucs, ref_a)[0]
+
+
 def cpu_to_reach(curve: list[dict], level: float) -> float | None:
     """CPU minutes at the first training evaluation whose mean reaches ``level`` (None: never)."""
     for row in curve:
@@ -71,9 +85,9 @@ def main() -> int:
         f"{greedy['auc'].mean():.1f}; lookahead-2 {la2['final'].mean():.1f}, area {la2['auc'].mean():.1f}.",
         "",
         "| variant | signals | seeds | step 100 per seed | mean | IQM [95 % CI] | area per seed | mean area | "
-        "P(> greedy) step 100 / area | P(> base) step 100 / area | CPU min per seed | "
-        "CPU min to greedy's level (training evals) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        f"P(> greedy) step 100 / area | P(> base) step 100 / area | P(> {DEFAULT}) step 100 / area | "
+        "CPU min per seed | CPU min to greedy's level (training evals) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for variant in sorted(runs, key=lambda v: list(DESCRIPTION).index(v) if v in DESCRIPTION else 99):
         seeds = runs[variant]
@@ -83,19 +97,14 @@ def main() -> int:
         iqm = stats.iqm(finals)
         poi_f = stats.probability_of_improvement(finals, greedy["final"][None])[0]
         poi_a = stats.probability_of_improvement(aucs, greedy["auc"][None])[0]
-        ref = runs.get("base", {})
-        if variant != "base" and ref:
-            base_f = np.stack([ref[s]["final"] for s in sorted(ref)])
-            base_a = np.stack([ref[s]["auc"] for s in sorted(ref)])
-            vs_base = (stats.probability_of_improvement(finals, base_f)[0], stats.probability_of_improvement(aucs, base_a)[0])
-        else:
-            vs_base = None
+        vs_base, vs_default = (_against(runs, ref, variant, finals, aucs) for ref in ("base", DEFAULT))
         cpu = [seeds[s]["cpu_s"] / 60 for s in order]
         reach = [cpu_to_reach(seeds[s]["curve"], float(greedy["final"].mean())) for s in order]
         report[variant] = {"seeds": order, "final_per_seed": finals.mean(1).round(2).tolist(),
                            "auc_per_seed": aucs.mean(1).round(2).tolist(), "final_iqm": [round(v, 2) for v in iqm],
                            "p_improvement_final": round(poi_f, 3), "p_improvement_auc": round(poi_a, 3),
                            "p_improvement_over_base": None if vs_base is None else [round(v, 3) for v in vs_base],
+                           f"p_improvement_over_{DEFAULT}": None if vs_default is None else [round(v, 3) for v in vs_default],
                            "cpu_minutes": [round(c, 1) for c in cpu],
                            "cpu_minutes_to_greedy_level": [None if r is None else round(r, 1) for r in reach]}
         fmt = lambda xs: ", ".join(f"{x:.1f}" for x in xs)  # noqa: E731
@@ -103,7 +112,8 @@ def main() -> int:
             f"| {variant}: {DESCRIPTION.get(variant, '')} | {SIGNALS.get(variant, '?')} | {len(order)} | "
             f"{fmt(finals.mean(1))} | {finals.mean():.1f} | {iqm[0]:.1f} [{iqm[1]:.1f}, {iqm[2]:.1f}] | "
             f"{fmt(aucs.mean(1))} | {aucs.mean():.1f} | {poi_f:.2f} / {poi_a:.2f} | "
-            f"{'' if vs_base is None else f'{vs_base[0]:.2f} / {vs_base[1]:.2f}'} | {fmt(cpu)} | "
+            f"{'' if vs_base is None else f'{vs_base[0]:.2f} / {vs_base[1]:.2f}'} | "
+            f"{'' if vs_default is None else f'{vs_default[0]:.2f} / {vs_default[1]:.2f}'} | {fmt(cpu)} | "
             f"{', '.join('never' if r is None else f'{r:.1f}' for r in reach)} |")
     text = "\n".join(lines) + "\n"
     print(text)
@@ -118,7 +128,8 @@ def plot_curves(runs: dict, greedy_level: float, path: str) -> None:
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4), dpi=110)
-    colours = {"base": "#555555", "term": "#8c564b", "peek": "#1f77b4", "peek_term": "#d62728", "reward": "#2ca02c"}
+    colours = {"base": "#555555", "term": "#8c564b", "peek": "#1f77b4", "peek_term": "#d62728", "reward": "#2ca02c",
+               "peek_term_f25": "#ff7f0e", "peek_term_main": "#9467bd"}
     for variant, seeds in runs.items():
         for k, s in enumerate(sorted(seeds)):
             c = seeds[s]["curve"]
