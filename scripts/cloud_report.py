@@ -1,7 +1,7 @@
 """Issue 23's ablation report: each variant over its training seeds, against greedy and lookahead-2
 on the same layouts (1000-1029, not the protocol's), with the CPU time of each training run.
 
-    python scripts/cloud_report.py results/cloud_ablation     # report.md, report.json, cpu_curve.png
+    python scripts/cloud_report.py results/cloud_ablation [--reps 2000]   # report.md, report.json, cpu_curve.png
 
 Reads ``<variant>/seed<S>/eval/episodes.csv`` (plain play: masked, deterministic), ``cpu.txt``
 (user, system and wall seconds of the training process, one line per process of a resumed run)
@@ -27,7 +27,7 @@ SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward 
            "peek": "TD + simulator labels (peek)", "peek_term": "TD + simulator labels (peek)",
            "nstep10_peek": "TD + simulator labels (peek)", "peek_term_f25": "TD + simulator labels (peek, 1 step in 4)",
            "peek_term_main": "TD + simulator labels (peek)"}
-DESCRIPTION = {"base": "the shipped config (time limits bootstrap)", "term": "time limits as terminals",
+DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "term": "time limits as terminals",
                "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
                "peek_term_main": "peek_term retrained: the protocol's main seeds (results/main_seeds)",
                "peek_term_f25": "peek_term with peek at a random 25 % of the steps",
@@ -55,14 +55,16 @@ def collect(root: str) -> dict:
     return out
 
 
-def _against(runs: dict, ref: str, variant: str, finals: np.ndarray, aucs: np.ndarray) -> tuple[float, float] | None:
+def _against(runs: dict, ref: str, variant: str, finals: np.ndarray, aucs: np.ndarray,
+             reps: int = 2000) -> tuple[float, float] | None:
     """rliable's probability of improvement of ``variant`` over ``ref`` (step 100, area), or None."""
     other = runs.get(ref, {})
     if variant == ref or not other:
         return None
     ref_f = np.stack([other[s]["final"] for s in sorted(other)])
     ref_a = np.stack([other[s]["auc"] for s in sorted(other)])
-    return stats.probability_of_improvement(finals, ref_f)[0], stats.probability_of_improvement(aucs, ref_a)[0]
+    return (stats.probability_of_improvement(finals, ref_f, reps=reps)[0],
+            stats.probability_of_improvement(aucs, ref_a, reps=reps)[0])
 
 
 def cpu_to_reach(curve: list[dict], level: float) -> float | None:
@@ -76,7 +78,10 @@ def cpu_to_reach(curve: list[dict], level: float) -> float | None:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("root", nargs="?", default="results/cloud_ablation")
+    p.add_argument("--reps", type=int, default=2000, help="rliable's bootstrap repetitions (fewer: faster, wider CIs)")
     a = p.parse_args()
+    if a.reps < 1:
+        p.error(f"--reps must be >= 1, got {a.reps}")
     base = load(os.path.join(a.root, "baselines"))
     greedy, la2 = base["greedy"], base["lookahead-2"]
     runs = collect(a.root)
@@ -94,10 +99,10 @@ def main() -> int:
         order = sorted(seeds)
         finals = np.stack([seeds[s]["final"] for s in order])  # (runs, layouts)
         aucs = np.stack([seeds[s]["auc"] for s in order])
-        iqm = stats.iqm(finals)
-        poi_f = stats.probability_of_improvement(finals, greedy["final"][None])[0]
-        poi_a = stats.probability_of_improvement(aucs, greedy["auc"][None])[0]
-        vs_base, vs_default = (_against(runs, ref, variant, finals, aucs) for ref in ("base", DEFAULT))
+        iqm = stats.iqm(finals, reps=a.reps)
+        poi_f = stats.probability_of_improvement(finals, greedy["final"][None], reps=a.reps)[0]
+        poi_a = stats.probability_of_improvement(aucs, greedy["auc"][None], reps=a.reps)[0]
+        vs_base, vs_default = (_against(runs, ref, variant, finals, aucs, a.reps) for ref in ("base", DEFAULT))
         cpu = [seeds[s]["cpu_s"] / 60 for s in order]
         reach = [cpu_to_reach(seeds[s]["curve"], float(greedy["final"].mean())) for s in order]
         report[variant] = {"seeds": order, "final_per_seed": finals.mean(1).round(2).tolist(),
