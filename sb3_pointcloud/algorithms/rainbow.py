@@ -14,7 +14,7 @@ cross-entropy a few per batch outweigh the rest: on the tiny test config the pol
 to turning in place (the figures: docs/results.md, "Rainbow and the side store"). The masks
 keep collisions out at run time, so nothing has to be learnt about them for the masked policy.
 
-Two switches reach past plain TD, both off by default:
+Three switches reach past plain TD, all off by default:
 
 - ``aux_gain_coef`` > 0 adds a gain head to the policy (``aux_gain=True``) and the loss
   ``aux_gain_coef * mean (head(s)_a - log(1 + g_a))^2`` over the labelled actions, from the
@@ -25,6 +25,17 @@ Two switches reach past plain TD, both off by default:
   drawn at random (a generator of its own, seeded from ``seed``); the other transitions carry
   no gain label. The six scans per step are a large part of a training step's cost on a CPU.
   The deployed policy acts on Q alone and sees only its observation either way.
+- ``aux_margin_coef`` > 0 adds DQfD's large-margin loss (Hester et al. 2018) toward the
+  peeked best action: on each transition with peek labels where some action gains anything,
+  E = argmax_a g_a (every action that ties for the most) and the loss is ``aux_margin_coef *
+  mean (max_a [Q(s, a) + m [a not in E]] - max_{a in E} Q(s, a)) / dz`` with ``m =
+  aux_margin`` points, on the expected Q of the distributional head, in atoms (dz = the
+  support's spacing, 8.3 points on [0, 415] with 51 atoms: C51's cross-entropy also counts in
+  atoms, as DQfD's TD and margin terms both count in reward units; m = 5 is 0.6 atom there,
+  near DQfD's 0.8). The teacher is the
+  greedy oracle, only where it has something to take: states where nothing gains anything are
+  left to TD. Needs peek labels (``aux_gain_labels="peek"``), with or without the gain head;
+  simulator-only, training only. The rollouts stay the agent's own (no teacher episodes).
 - Time limits as terminals: ``replay_buffer_kwargs={"handle_timeout_termination": False}``.
   Right when the time left is in the observation (``time_feature=True``), as Pardo et al.
   2018 show; without it, keep the default (bootstrap at a timeout).
@@ -88,7 +99,7 @@ class Rainbow(MaskedAlgorithm, DQN):
                  exploration_final_eps: float = 0.0, max_grad_norm: float = 10.0, n_steps: int = 3,
                  prioritized: bool = True, double_q: bool = True, policy_kwargs: dict | None = None,
                  aux_gain_coef: float = 0.0, aux_gain_labels: str = "peek", aux_gain_peek_fraction: float = 1.0,
-                 **kwargs) -> None:
+                 aux_margin_coef: float = 0.0, aux_margin: float = 5.0, **kwargs) -> None:
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("optimizer_kwargs", {"eps": 1.5e-4})
         if isinstance(aux_gain_coef, bool) or not isinstance(aux_gain_coef, (int, float)) \
@@ -99,10 +110,18 @@ class Rainbow(MaskedAlgorithm, DQN):
         if isinstance(aux_gain_peek_fraction, bool) or not isinstance(aux_gain_peek_fraction, (int, float)) \
                 or not 0 < aux_gain_peek_fraction <= 1:
             raise ValueError(f"aux_gain_peek_fraction must be a number in (0, 1], got {aux_gain_peek_fraction!r}")
+        for name, value in (("aux_margin_coef", aux_margin_coef), ("aux_margin", aux_margin)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if aux_margin_coef > 0 and aux_gain_labels != "peek":
+            raise ValueError(f"aux_margin_coef > 0 needs aux_gain_labels='peek' (the teacher's action is the argmax of "
+                             f"the peeked gains), got aux_gain_labels={aux_gain_labels!r}")
         self.aux_gain_coef, self.aux_gain_labels = float(aux_gain_coef), aux_gain_labels
         self.aux_gain_peek_fraction = float(aux_gain_peek_fraction)
+        self.aux_margin_coef, self.aux_margin = float(aux_margin_coef), float(aux_margin)
         if self.aux_gain_coef > 0:
             policy_kwargs["aux_gain"] = True
+        if self.aux_gain_coef > 0 or self.aux_margin_coef > 0:
             kwargs["replay_buffer_kwargs"] = {**(kwargs.get("replay_buffer_kwargs") or {}), "gain_labels": aux_gain_labels}
         super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
                          learning_starts=learning_starts, batch_size=batch_size, gamma=gamma, train_freq=train_freq,
@@ -139,9 +158,14 @@ class Rainbow(MaskedAlgorithm, DQN):
         return [*super()._excluded_save_params(), "_peek_rng"]
 
     def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1):
-        if self.aux_gain_coef > 0 and self.aux_gain_labels == "peek" and self._peek_now():
+        if self._uses_peek and self._peek_now():
             self.replay_buffer.stage_gains(self._peek_gains())
         return super()._sample_action(learning_starts, action_noise, n_envs)
+
+    @property
+    def _uses_peek(self) -> bool:
+        """Whether rollout steps ask the env's ``peek`` for labels (the gain head or the margin loss)."""
+        return self.aux_gain_labels == "peek" and (self.aux_gain_coef > 0 or getattr(self, "aux_margin_coef", 0.0) > 0)
 
     def _peek_now(self) -> bool:
         """Whether this rollout step gets peek labels (always at a fraction of 1, drawing nothing)."""
@@ -160,16 +184,43 @@ class Rainbow(MaskedAlgorithm, DQN):
         return np.where(self._env_masks(), gains, 0.0).astype(np.float32)
 
     def _losses(self, data) -> tuple[th.Tensor, dict[str, th.Tensor]]:
-        if self.aux_gain_coef <= 0 or data.gains is None:
+        margin_coef = getattr(self, "aux_margin_coef", 0.0)  # a model saved before the switch has none
+        if (self.aux_gain_coef <= 0 and margin_coef <= 0) or data.gains is None:
             return self._per_sample_loss(data), {}
         # The target first: its training-mode forward of the online net steps spectral norm's
         # power iteration in place, which must come before the forward that backpropagates.
         target_probs = self._target_probs(data)
-        logits, pred = self.q_net.logits_and_gains(data.observations)  # (B, A, Z), (B, A)
-        known = ~th.isnan(data.gains)
-        target = th.log1p(data.gains.nan_to_num(0.0).clamp(min=0.0))
-        aux = (((pred.float() - target) ** 2) * known).sum() / known.sum().clamp(min=1)
-        return self._cross_entropy(target_probs, logits, data), {"aux_gain_loss": self.aux_gain_coef * aux}
+        extras = {}
+        if self.aux_gain_coef > 0:
+            logits, pred = self.q_net.logits_and_gains(data.observations)  # (B, A, Z), (B, A)
+            known = ~th.isnan(data.gains)
+            target = th.log1p(data.gains.nan_to_num(0.0).clamp(min=0.0))
+            aux = (((pred.float() - target) ** 2) * known).sum() / known.sum().clamp(min=1)
+            extras["aux_gain_loss"] = self.aux_gain_coef * aux
+        else:
+            logits = self.q_net.logits(data.observations)
+        if margin_coef > 0:
+            extras["aux_margin_loss"] = margin_coef * self._margin_loss(logits, data.gains)
+        return self._cross_entropy(target_probs, logits, data), extras
+
+    def _margin_loss(self, logits: th.Tensor, gains: th.Tensor) -> th.Tensor:
+        """DQfD's large-margin loss toward the peeked best action, over the rows where some action
+        gains anything, in atoms of the support (0 with no such row).
+
+        :param logits: (B, A, Z) the online net's
+        :param gains: (B, A) the peek labels, NaN in an unlabelled row
+        """
+        support = self.q_net.support
+        q = (logits.float().softmax(-1) * support).sum(-1)  # (B, A) expected Q
+        labelled = ~th.isnan(gains).any(dim=1)
+        g = gains.nan_to_num(0.0)
+        best_gain = g.amax(dim=1, keepdim=True)
+        teach = labelled & (best_gain.squeeze(1) > 0)  # (B,)
+        best = g >= best_gain  # (B, A): every action that ties for the most is the teacher's
+        margins = th.where(best, 0.0, self.aux_margin)
+        excess = (q + margins).amax(dim=1) - q.masked_fill(~best, -th.inf).amax(dim=1)  # (B,) >= 0
+        dz = float(support[-1] - support[0]) / (support.shape[0] - 1)
+        return (excess * teach).sum() / teach.sum().clamp(min=1) / dz
 
     def _per_sample_loss(self, data) -> th.Tensor:
         target_probs = self._target_probs(data)

@@ -1,0 +1,97 @@
+"""Issue 23's large-margin loss toward the peeked best action (DQfD's J_E with the greedy oracle
+as teacher). Checked against a loop over rows written from the formula, and by what it does:
+trained on it alone, the masked argmax comes to pick an action that gains the most."""
+
+import numpy as np
+import pytest
+import torch as th
+from test_aux_gain import TINY, _env  # tests/ directories are on sys.path (pytest prepend mode)
+
+from sb3_pointcloud import Rainbow
+
+
+def _reference(q: np.ndarray, gains: np.ndarray, margin: float, dz: float) -> float:
+    """The loss row by row: rows with NaN labels or no positive gain are skipped."""
+    terms = []
+    for qi, gi in zip(q, gains):
+        if np.isnan(gi).any() or gi.max() <= 0:
+            continue
+        best = [a for a in range(len(gi)) if gi[a] == gi.max()]
+        worst_case = max(qi[a] + (0.0 if a in best else margin) for a in range(len(qi)))
+        terms.append(worst_case - max(qi[a] for a in best))
+    return float(np.mean(terms)) / dz if terms else 0.0
+
+
+def test_the_margin_loss_matches_the_formula_row_by_row():
+    model = Rainbow("PointCloudPolicy", _env(n_envs=1), aux_gain_labels="peek", aux_margin_coef=1.0, aux_margin=7.0,
+                    **TINY)
+    gen = th.Generator().manual_seed(0)
+    logits = th.randn(6, 6, 11, generator=gen) * 2
+    gains = th.tensor([[0, 3, 1, 0, 0, 0],       # one best action
+                       [2, 0, 2, 0, 1, 0],       # a tie: both are the teacher's
+                       [0, 0, 0, 0, 0, 0],       # nothing to gain: no term
+                       [np.nan] * 6,             # unlabelled: no term
+                       [5, 4, 3, 2, 1, 0.5],
+                       [0, 0, 0, 0, 0, 9]], dtype=th.float32)
+    support = model.q_net.support
+    q = (logits.softmax(-1) * support).sum(-1).numpy()
+    got = float(model._margin_loss(logits, gains))
+    assert got == pytest.approx(_reference(q, gains.numpy(), 7.0, dz=10.0), rel=1e-5)  # 11 atoms on [0, 100]
+    assert got > 0
+    # no row to teach gives 0, not NaN
+    assert float(model._margin_loss(logits[2:4], gains[2:4])) == 0.0
+
+
+def test_trained_on_the_margin_alone_the_argmax_takes_the_most_gain():
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        model = Rainbow("PointCloudPolicy", _env(), aux_gain_labels="peek", aux_margin_coef=1.0, learning_rate=3e-3,
+                        **{**TINY, "learning_starts": 150})
+        model.learn(150)  # labelled transitions, no update yet
+        th.manual_seed(0)
+        np.random.seed(0)
+        batch = model.replay_buffer.sample(128)
+        g = batch.gains
+        teach = ~th.isnan(g).any(1) & (g.amax(1) > 0)
+        assert teach.sum() >= 20, int(teach.sum())
+
+        def hits():
+            with th.no_grad():
+                q = model.q_net(batch.observations)
+            pick = q.argmax(1, keepdim=True)
+            return float((g.gather(1, pick).squeeze(1) >= g.amax(1))[teach].float().mean())
+
+        before = hits()
+        for _ in range(300):
+            loss = model._margin_loss(model.q_net.logits(batch.observations), g)
+            model.policy.optimizer.zero_grad()
+            loss.backward()
+            model.policy.optimizer.step()
+        after = hits()
+    finally:
+        th.set_num_threads(threads)
+    # 0.07 -> 0.82 here; the tiny net memorises 114 states slowly
+    assert after >= 0.7 and after > before + 0.4, (before, after)
+
+
+def test_the_margin_needs_no_gain_head_and_is_logged():
+    model = Rainbow("PointCloudPolicy", _env(), aux_gain_labels="peek", aux_margin_coef=1.0, **TINY)
+    assert model.q_net.gain_head is None and model.replay_buffer.gain_labels == "peek"
+    model.learn(60)
+    assert not np.isnan(model.replay_buffer.gains[: model.replay_buffer.pos]).any()
+    assert "train/aux_margin_loss" in model.logger.name_to_value
+    assert "train/aux_gain_loss" not in model.logger.name_to_value
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"aux_margin_coef": -1.0}, "aux_margin_coef must be a finite number >= 0, got -1.0"),
+    ({"aux_margin_coef": float("inf")}, "aux_margin_coef must be a finite number >= 0"),
+    ({"aux_margin_coef": True}, "aux_margin_coef must be a finite number >= 0"),
+    ({"aux_margin": "5"}, "aux_margin must be a finite number >= 0, got '5'"),
+    ({"aux_margin_coef": 1.0, "aux_gain_coef": 1.0, "aux_gain_labels": "reward"},
+     "aux_margin_coef > 0 needs aux_gain_labels='peek'"),
+])
+def test_bad_margin_settings_are_refused(kw, match):
+    with pytest.raises(ValueError, match=match):
+        Rainbow("PointCloudPolicy", _env(n_envs=1), **{**TINY, **kw})
