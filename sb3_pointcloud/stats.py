@@ -62,12 +62,24 @@ def iqm(scores, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     return float(point["a"][0]), float(ci["a"][0, 0]), float(ci["a"][1, 0])
 
 
+def improvement_probability(x: np.ndarray, y: np.ndarray) -> float:
+    """rliable's ``metrics.probability_of_improvement``, vectorised: per task, the Mann-Whitney U
+    of runs x over runs y divided by n_x n_y (P(X > Y) + P(X = Y) / 2), averaged over tasks.
+    rliable calls scipy's ``mannwhitneyu`` once per task and bootstrap draw: 30 tasks x 2000
+    draws took minutes a comparison, this takes milliseconds. (runs_x, tasks), (runs_y, tasks)."""
+    greater = (x[:, None, :] > y[None, :, :]).mean(axis=(0, 1))
+    ties = (x[:, None, :] == y[None, :, :]).mean(axis=(0, 1))
+    return float((greater + 0.5 * ties).mean())
+
+
 def probability_of_improvement(x, y, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
-    """rliable's P(X > Y) of runs ``x`` (runs, tasks) over ``y`` (runs, tasks), with its 95 % CI."""
+    """rliable's P(X > Y) of runs ``x`` (runs, tasks) over ``y`` (runs, tasks), with its 95 % CI
+    (rliable's stratified bootstrap of :func:`improvement_probability`)."""
     from rliable import library as rly
-    from rliable import metrics
 
     x, y = _scores("probability_of_improvement (x)", x), _scores("probability_of_improvement (y)", y)
-    point, ci = seeded(lambda: rly.get_interval_estimates({"x,y": (x, y)}, metrics.probability_of_improvement,
-                                                          reps=reps), seed)
+    if x.ndim != 2 or y.ndim != 2 or x.shape[1] != y.shape[1]:
+        raise ValueError(f"probability_of_improvement needs x and y as (runs, tasks) with the same tasks, got "
+                         f"{x.shape} and {y.shape}")
+    point, ci = seeded(lambda: rly.get_interval_estimates({"x,y": (x, y)}, improvement_probability, reps=reps), seed)
     return float(point["x,y"]), float(np.ravel(ci["x,y"])[0]), float(np.ravel(ci["x,y"])[1])

@@ -40,6 +40,24 @@ def test_probability_of_improvement_of_dominating_and_equal_runs():
     assert stats.probability_of_improvement(y, y, reps=50)[0] == 0.5
 
 
+def test_the_vectorised_improvement_probability_is_rliables():
+    from rliable import library as rly
+    from rliable import metrics
+
+    gen = np.random.default_rng(0)
+    for runs_x, runs_y in [(3, 5), (1, 1), (5, 1)]:
+        x = gen.integers(0, 6, (runs_x, 30)).astype(float)  # small integers: many ties
+        y = gen.integers(0, 6, (runs_y, 30)).astype(float)
+        y[:, 0] = x[0, 0] if runs_x == runs_y == 1 else y[:, 0]  # an equal task
+        assert stats.improvement_probability(x, y) == pytest.approx(metrics.probability_of_improvement(x, y), abs=1e-12)
+        ours = stats.probability_of_improvement(x, y, reps=40, seed=3)
+        point, ci = stats.seeded(lambda: rly.get_interval_estimates(  # rliable's own metric, same draws
+            {"k": (x, y)}, metrics.probability_of_improvement, reps=40), 3)
+        np.testing.assert_allclose(ours, [point["k"], *np.ravel(ci["k"])], atol=1e-12)
+    with pytest.raises(ValueError, match=r"same tasks, got \(2, 3\) and \(2, 4\)"):
+        stats.probability_of_improvement(np.ones((2, 3)), np.ones((2, 4)))
+
+
 def test_atomic_write_keeps_the_old_file_when_the_writer_fails(tmp_path):
     path = tmp_path / "out" / "r.json"
     atomic_write(str(path), lambda f: f.write("old"))
