@@ -51,7 +51,7 @@ def test_the_vectorised_improvement_probability_is_rliables():
         y[:, 0] = x[0, 0] if runs_x == runs_y == 1 else y[:, 0]  # an equal task
         assert stats.improvement_probability(x, y) == pytest.approx(metrics.probability_of_improvement(x, y), abs=1e-12)
         ours = stats.probability_of_improvement(x, y, reps=40, seed=3)
-        point, ci = stats.seeded(lambda: rly.get_interval_estimates(  # rliable's own metric, same draws
+        point, ci = stats.seeded(lambda x=x, y=y: rly.get_interval_estimates(  # rliable's metric, same draws
             {"k": (x, y)}, metrics.probability_of_improvement, reps=40), 3)
         np.testing.assert_allclose(ours, [point["k"], *np.ravel(ci["k"])], atol=1e-12)
     with pytest.raises(ValueError, match=r"same tasks, got \(2, 3\) and \(2, 4\)"):
