@@ -3,7 +3,8 @@
 # variant, -n STEPS per seed, one thread each, then plain play (masked, deterministic) on layouts
 # 1000-1029 (not the protocol's 0-99). Resumable: a finished (variant, seed) is skipped, a killed
 # one resumes from its checkpoint. CPU time (user + system, /usr/bin/time) lands in cpu.txt, one
-# line per process, beside the evaluation (results/cloud_ablation/<variant>/seed<S>/).
+# line per process, and the CPU model in machine.txt, beside the evaluation
+# (results/cloud_ablation/<variant>/seed<S>/).
 #   STEPS=40000 bash scripts/cloud_ablation.sh base 0     # variants: see VARIANTS below
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -38,6 +39,10 @@ if [ ! -f "$zip" ]; then
     [ -f "$ckpt" ] && resume=(-i "$ckpt")
     extra=()
     [ ${#params[@]} -gt 0 ] && extra=(-params "${params[@]}")
+    # The CPU model beside the CPU time (one line per process, as cpu.txt): the same config cost
+    # 23-26 CPU-minutes a seed in one session and 47-52 in another.
+    echo "$(lscpu | sed -n 's/^Model name: *//p') | $(grep -o -w -E 'avx2|avx512f|amx_tile' /proc/cpuinfo | sort -u | tr '\n' ' ')" \
+        >> "$out/machine.txt"
     OMP_NUM_THREADS=1 /usr/bin/time -a -o "$out/cpu.txt" -f '%U %S %e' \
         $PY -m sb3_pointcloud train --algo rainbow --env SearchCoverage-v0 -n "$STEPS" -f "$run" \
         --eval-freq 5000 --eval-episodes 5 --seed "$seed" --num-threads 1 "${resume[@]}" "${extra[@]}"
