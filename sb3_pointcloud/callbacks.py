@@ -121,6 +121,7 @@ class MaskedEvalCallback(MaskableEvalCallback):
     Each evaluation also records the training process's CPU time so far (user + system, all
     threads: ``time.process_time``) as ``time/cpu_seconds``, and, with a ``log_path``, in
     ``evaluations_cpu.json`` beside ``evaluations.npz``: the curve of score against CPU time.
+    A model with ``on_evaluation(mean_reward)`` (Rainbow: the margin's fade) is told each score.
     """
 
     def _on_step(self) -> bool:
@@ -131,6 +132,8 @@ class MaskedEvalCallback(MaskableEvalCallback):
         go_on = super()._on_step()
         if evaluated:
             self._record_cpu()
+            if hasattr(self.model, "on_evaluation"):  # Rainbow's margin fade
+                self.model.on_evaluation(float(self.last_mean_reward))
         return go_on
 
     def _record_cpu(self) -> None:

@@ -25,6 +25,7 @@ case "$variant" in
     peek_term_f25) params=("${PEEK[@]}" aux_gain_peek_fraction:0.25 "${TERM[@]}") ;;  # peek at 1 step in 4
     peek_term_tf8) params=("${PEEK[@]}" "${TERM[@]}" train_freq:8) ;;   # half the updates: the CPU budget
     peek_term_margin) params=("${PEEK[@]}" "${TERM[@]}" aux_margin_coef:1.0) ;;  # + DQfD's margin toward the peeked best
+    peek_term_margin_fade) params=("${PEEK[@]}" "${TERM[@]}" aux_margin_coef:1.0 aux_margin_fade_score:327.9) ;;  # ... faded out from greedy's level
     reward) params=(aux_gain_coef:1.0 "aux_gain_labels:'reward'" "${BOOT[@]}") ;;  # labels every transition has
     nstep10_peek) params=(n_steps:10 "${PEEK[@]}" "${BOOT[@]}") ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;

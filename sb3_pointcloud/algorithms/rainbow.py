@@ -36,6 +36,12 @@ Three switches reach past plain TD, all off by default:
   greedy oracle, only where it has something to take: states where nothing gains anything are
   left to TD. Needs peek labels (``aux_gain_labels="peek"``), with or without the gain head;
   simulator-only, training only. The rollouts stay the agent's own (no teacher episodes).
+  ``aux_margin_fade_score`` fades the margin out once the agent has caught its teacher, as
+  QDagger fades its distillation term: from the first evaluation (``MaskedEvalCallback``,
+  which calls :meth:`Rainbow.on_evaluation`) whose mean return reaches that score (the
+  teacher's mean return on such layouts, e.g. greedy's from ``evaluate --agents greedy``),
+  the loss's weight falls linearly to 0 over ``aux_margin_fade_steps`` env steps, and stays
+  there. The step it began is saved with the model, so a resumed run goes on fading.
 - Time limits as terminals: ``replay_buffer_kwargs={"handle_timeout_termination": False}``.
   Right when the time left is in the observation (``time_feature=True``), as Pardo et al.
   2018 show; without it, keep the default (bootstrap at a timeout).
@@ -99,7 +105,8 @@ class Rainbow(MaskedAlgorithm, DQN):
                  exploration_final_eps: float = 0.0, max_grad_norm: float = 10.0, n_steps: int = 3,
                  prioritized: bool = True, double_q: bool = True, policy_kwargs: dict | None = None,
                  aux_gain_coef: float = 0.0, aux_gain_labels: str = "peek", aux_gain_peek_fraction: float = 1.0,
-                 aux_margin_coef: float = 0.0, aux_margin: float = 5.0, **kwargs) -> None:
+                 aux_margin_coef: float = 0.0, aux_margin: float = 5.0, aux_margin_fade_score: float | None = None,
+                 aux_margin_fade_steps: int = 10_000, **kwargs) -> None:
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("optimizer_kwargs", {"eps": 1.5e-4})
         if isinstance(aux_gain_coef, bool) or not isinstance(aux_gain_coef, (int, float)) \
@@ -113,12 +120,24 @@ class Rainbow(MaskedAlgorithm, DQN):
         for name, value in (("aux_margin_coef", aux_margin_coef), ("aux_margin", aux_margin)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if aux_margin_fade_score is not None and (isinstance(aux_margin_fade_score, bool) or not isinstance(
+                aux_margin_fade_score, (int, float)) or not np.isfinite(aux_margin_fade_score)):
+            raise ValueError(f"aux_margin_fade_score must be a finite number or None, got {aux_margin_fade_score!r}")
+        if isinstance(aux_margin_fade_steps, bool) or not isinstance(aux_margin_fade_steps, (int, np.integer)) \
+                or aux_margin_fade_steps < 1:
+            raise ValueError(f"aux_margin_fade_steps must be an integer >= 1, got {aux_margin_fade_steps!r}")
+        if aux_margin_fade_score is not None and not aux_margin_coef > 0:
+            raise ValueError(f"aux_margin_fade_score={aux_margin_fade_score!r} fades the margin loss, which is off: "
+                             f"set aux_margin_coef > 0")
         if aux_margin_coef > 0 and aux_gain_labels != "peek":
             raise ValueError(f"aux_margin_coef > 0 needs aux_gain_labels='peek' (the teacher's action is the argmax of "
                              f"the peeked gains), got aux_gain_labels={aux_gain_labels!r}")
         self.aux_gain_coef, self.aux_gain_labels = float(aux_gain_coef), aux_gain_labels
         self.aux_gain_peek_fraction = float(aux_gain_peek_fraction)
         self.aux_margin_coef, self.aux_margin = float(aux_margin_coef), float(aux_margin)
+        self.aux_margin_fade_score = None if aux_margin_fade_score is None else float(aux_margin_fade_score)
+        self.aux_margin_fade_steps = int(aux_margin_fade_steps)
+        self.margin_fade_start: int | None = None  # the env step the fade began (saved with the model)
         if self.aux_gain_coef > 0:
             policy_kwargs["aux_gain"] = True
         if self.aux_gain_coef > 0 or self.aux_margin_coef > 0:
@@ -165,7 +184,7 @@ class Rainbow(MaskedAlgorithm, DQN):
     @property
     def _uses_peek(self) -> bool:
         """Whether rollout steps ask the env's ``peek`` for labels (the gain head or the margin loss)."""
-        return self.aux_gain_labels == "peek" and (self.aux_gain_coef > 0 or getattr(self, "aux_margin_coef", 0.0) > 0)
+        return self.aux_gain_labels == "peek" and (self.aux_gain_coef > 0 or self.margin_weight > 0)
 
     def _peek_now(self) -> bool:
         """Whether this rollout step gets peek labels (always at a fraction of 1, drawing nothing)."""
@@ -183,8 +202,33 @@ class Rainbow(MaskedAlgorithm, DQN):
         gains = np.stack([self.env.env_method("peek", a) for a in range(int(self.action_space.n))], axis=1)
         return np.where(self._env_masks(), gains, 0.0).astype(np.float32)
 
+    def on_evaluation(self, mean_reward: float) -> None:
+        """Told each evaluation's mean return (by ``MaskedEvalCallback``): the first that reaches
+        ``aux_margin_fade_score`` starts the margin's fade. A no-op without a fade score."""
+        if getattr(self, "aux_margin_fade_score", None) is None or self.margin_fade_start is not None:
+            return
+        if mean_reward >= self.aux_margin_fade_score:
+            self.margin_fade_start = int(self.num_timesteps)
+            if self.verbose:
+                print(f"the margin loss fades from step {self.num_timesteps}: an evaluation scored {mean_reward:.1f} "
+                      f">= the teacher's {self.aux_margin_fade_score:.1f}")
+
+    @property
+    def margin_weight(self) -> float:
+        """The margin loss's weight now: ``aux_margin_coef``, times the fade's share left (1 before it)."""
+        coef = getattr(self, "aux_margin_coef", 0.0)  # a model saved before the switch has none
+        start = getattr(self, "margin_fade_start", None)
+        if start is None:
+            return coef
+        return coef * max(0.0, 1.0 - (self.num_timesteps - start) / self.aux_margin_fade_steps)
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        super().train(gradient_steps, batch_size)
+        if getattr(self, "aux_margin_fade_score", None) is not None:
+            self.logger.record("train/aux_margin_weight", self.margin_weight)
+
     def _losses(self, data) -> tuple[th.Tensor, dict[str, th.Tensor]]:
-        margin_coef = getattr(self, "aux_margin_coef", 0.0)  # a model saved before the switch has none
+        margin_coef = self.margin_weight
         if (self.aux_gain_coef <= 0 and margin_coef <= 0) or data.gains is None:
             return self._per_sample_loss(data), {}
         # The target first: its training-mode forward of the online net steps spectral norm's

@@ -84,7 +84,55 @@ def test_the_margin_needs_no_gain_head_and_is_logged():
     assert "train/aux_gain_loss" not in model.logger.name_to_value
 
 
+def test_the_margin_fades_from_the_first_evaluation_that_reaches_the_teacher(tmp_path):
+    model = Rainbow("PointCloudPolicy", _env(), aux_gain_labels="peek", aux_margin_coef=2.0,
+                    aux_margin_fade_score=100.0, aux_margin_fade_steps=50, **TINY)
+    model.num_timesteps = 10
+    model.on_evaluation(99.9)
+    assert model.margin_fade_start is None and model.margin_weight == 2.0
+    model.on_evaluation(100.0)
+    assert model.margin_fade_start == 10
+    for t, weight in [(10, 2.0), (35, 1.0), (50, 0.4), (60, 0.0), (1000, 0.0)]:  # 2 * (1 - (t - 10) / 50)
+        model.num_timesteps = t
+        assert model.margin_weight == pytest.approx(weight)
+    model.on_evaluation(500.0)  # a later evaluation restarts nothing
+    assert model.margin_fade_start == 10
+    model.save(tmp_path / "m.zip")
+    loaded = Rainbow.load(tmp_path / "m.zip", env=_env())
+    assert loaded.margin_fade_start == 10 and loaded.margin_weight == 0.0
+    # faded out, with no gain head: no more peeks (no labels) and no margin term, the weight logged as 0
+    n0 = loaded.replay_buffer.pos
+    loaded.learn(60, reset_num_timesteps=False)
+    assert np.isnan(loaded.replay_buffer.gains[n0: loaded.replay_buffer.pos]).all()
+    assert loaded.logger.name_to_value["train/aux_margin_weight"] == 0.0
+    assert "train/aux_margin_loss" not in loaded.logger.name_to_value
+
+
+def test_the_eval_callback_tells_the_model_its_score():
+    from stable_baselines3.common.logger import configure
+
+    from sb3_pointcloud.callbacks import MaskedEvalCallback
+
+    model = Rainbow("PointCloudPolicy", _env(), aux_gain_labels="peek", aux_margin_coef=1.0,
+                    aux_margin_fade_score=-1.0, **TINY)  # any score reaches it
+    model.set_logger(configure(None, []))
+    model.num_timesteps = 42
+    cb = MaskedEvalCallback(_env(n_envs=1), n_eval_episodes=1, eval_freq=1, verbose=0)
+    cb.init_callback(model)
+    cb.n_calls = 1
+    cb._on_step()
+    assert model.margin_fade_start == 42
+
+
 @pytest.mark.parametrize("kw, match", [
+    ({"aux_margin_coef": 1.0, "aux_margin_fade_score": "300"},
+     "aux_margin_fade_score must be a finite number or None, got '300'"),
+    ({"aux_margin_coef": 1.0, "aux_margin_fade_score": float("nan")}, "aux_margin_fade_score must be a finite number"),
+    ({"aux_margin_coef": 1.0, "aux_margin_fade_score": 300.0, "aux_margin_fade_steps": 0},
+     "aux_margin_fade_steps must be an integer >= 1, got 0"),
+    ({"aux_margin_coef": 1.0, "aux_margin_fade_score": 300.0, "aux_margin_fade_steps": 2.5},
+     "aux_margin_fade_steps must be an integer >= 1, got 2.5"),
+    ({"aux_margin_fade_score": 300.0}, r"aux_margin_fade_score=300.0 fades the margin loss, which is off"),
     ({"aux_margin_coef": -1.0}, "aux_margin_coef must be a finite number >= 0, got -1.0"),
     ({"aux_margin_coef": float("inf")}, "aux_margin_coef must be a finite number >= 0"),
     ({"aux_margin_coef": True}, "aux_margin_coef must be a finite number >= 0"),
