@@ -28,6 +28,7 @@ case "$variant" in
     peek_term_margin_fade) params=("${PEEK[@]}" "${TERM[@]}" aux_margin_coef:1.0 aux_margin_fade_score:327.9) ;;  # ... faded out from greedy's level
     reward) params=(aux_gain_coef:1.0 "aux_gain_labels:'reward'" "${BOOT[@]}") ;;  # labels every transition has
     nstep10_peek) params=(n_steps:10 "${PEEK[@]}" "${BOOT[@]}") ;;
+    peek_term_n10) params=(n_steps:10 "${PEEK[@]}" "${TERM[@]}") ;;     # the default with 10-step returns
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 run=logs/cloud_ablation/$variant/seed$seed
