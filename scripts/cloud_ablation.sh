@@ -41,10 +41,11 @@ if [ ! -f "$zip" ]; then
     [ -f "$ckpt" ] && resume=(-i "$ckpt")
     extra=()
     [ ${#params[@]} -gt 0 ] && extra=(-params "${params[@]}")
-    # The CPU model beside the CPU time (one line per process, as cpu.txt): the same config cost
-    # 23-26 CPU-minutes a seed in one session and 47-52 in another.
-    echo "$(lscpu | sed -n 's/^Model name: *//p') | $(grep -o -w -E 'avx2|avx512f|amx_tile' /proc/cpuinfo | sort -u | tr '\n' ' ')" \
-        >> "$out/machine.txt"
+    # The CPU model and the load at the start beside the CPU time (one line per process, as
+    # cpu.txt): the same config cost 23-26 CPU-minutes a seed in one session and 47-52 in another.
+    echo "$(lscpu | sed -n 's/^Model name: *//p') family $(lscpu | sed -n 's/^CPU family: *//p') model" \
+         "$(lscpu | sed -n 's/^Model: *//p') | $(grep -o -w -E 'avx2|avx512f|amx_tile' /proc/cpuinfo | sort -u | tr '\n' ' ')" \
+         "| load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/machine.txt"
     OMP_NUM_THREADS=1 /usr/bin/time -a -o "$out/cpu.txt" -f '%U %S %e' \
         $PY -m sb3_pointcloud train --algo rainbow --env SearchCoverage-v0 -n "$STEPS" -f "$run" \
         --eval-freq 5000 --eval-episodes 5 --seed "$seed" --num-threads 1 "${resume[@]}" "${extra[@]}"

@@ -8,8 +8,8 @@ SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
   # 40k steps with the gain head and time-limit terminals: 337.6 / area 286.8 on layouts
   # 1000-1029 over 3 seeds, against plain TD's 327.7 / 250.8, in 23-26 CPU-minutes a seed on
-  # one session's machine and 47-52 on others' (the machines differ; docs/results.md,
-  # "Reading the cloud").
+  # one session's 2-core VM and 47-52 on others' of the same kind (docs/results.md, "Reading
+  # the cloud").
   n_timesteps: !!float 4e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
