@@ -23,7 +23,7 @@ from search_coverage_envs.contract import ObsLayout
 
 from .arch import ArchSpec
 from .checks import check_bool
-from .point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn
+from .point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn, rasterise
 
 # Coordinates and heading sit at the same channels in every layout of the contract; validity
 # is always the last channel. The other channels (classes, trail, time) are plain features.
@@ -183,6 +183,41 @@ def _to_agent_frame(obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     return inp, ego
 
 
+class EgoRaster(nn.Module):
+    """A bird's-eye grid of the points around the agent, read by a small CNN.
+
+    In the agent's frame (agent at the grid's centre, +x its heading, as the actions), each cell
+    holds log(1 + the count) of each point class over it and log(1 + the summed trail recency).
+    Three 3 x 3 convolutions (the last two of stride 2) and a linear layer give ``dim`` features
+    that keep where things are relative to the agent: which side is unobserved, what a step
+    would bring into view.
+    """
+
+    def __init__(self, layout: ObsLayout, size: int, extent: float, dim: int) -> None:
+        super().__init__()
+        self.size, self.extent = size, extent
+        self.channels = [layout.class_channel(c) for c in range(len(layout.classes))] + list(layout.row_scalars)
+        c = len(self.channels)
+        self.conv = nn.Sequential(
+            nn.Conv2d(c, 16, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(16, 32, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Conv2d(32, 32, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Flatten(),
+        )
+        side = (size + 1) // 2
+        side = (side + 1) // 2
+        self.out = nn.Sequential(nn.Linear(32 * side * side, dim), nn.ReLU())
+
+    def grid(self, obs: th.Tensor, ego: th.Tensor, mask: th.Tensor) -> th.Tensor:
+        """(B, N, C_in), (B, N, 3), (B, N) -> (B, C_r, size, size); the agent row is left out."""
+        points = mask.clone()
+        points[:, 0] = False
+        return th.log1p(rasterise(ego[..., :2], obs[..., self.channels], points, self.size, self.extent))
+
+    def forward(self, obs: th.Tensor, ego: th.Tensor, mask: th.Tensor) -> th.Tensor:
+        return self.out(self.conv(self.grid(obs, ego, mask)))
+
+
 class PointCloudExtractor(BaseFeaturesExtractor):
     """The paper's point-cloud network, configured by an arch string.
 
@@ -201,6 +236,13 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         its heading) before the network sees them, so the geometry lines up with the actions,
         which are in the agent's frame too. The agent row keeps its world position and heading
         as features. Distances do not change, so FPS order and neighbourhoods are the same.
+    :param raster_size: 0 (off), or the cells on a side of a bird's-eye grid in the agent's
+        frame read by a small CNN (:class:`EgoRaster`), whose ``raster_dim`` features are
+        concatenated to the point network's (the features grow to 2 * D + raster_dim). Needs an
+        observation of the env's contract (its channel count names its layout).
+    :param raster_extent: half the grid's side, in the observation's normalised units (2.0: the
+        whole scene from any pose, since coordinates lie in [-1, 1])
+    :param raster_dim: the CNN's output width
     """
 
     def __init__(
@@ -215,6 +257,9 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         fps_ordered: bool = True,
         bf16: bool = False,
         egocentric: bool = False,
+        raster_size: int = 0,
+        raster_extent: float = 2.0,
+        raster_dim: int = 128,
     ) -> None:
         if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 2:
             raise ValueError(f"observation_space must be a Box (N, C), got {observation_space}")
@@ -236,7 +281,19 @@ class PointCloudExtractor(BaseFeaturesExtractor):
             raise ValueError(f"k must be >= 1 (a whole number), got {k!r}")
         if spec.blocks and len(block_dims) < len(spec.blocks):
             raise ValueError(f"block_dims {block_dims} needs one width per block of {spec} ({len(spec.blocks)})")
-        super().__init__(observation_space, features_dim=2 * attn_dim)
+        for name, value, low in (("raster_size", raster_size, 0), ("raster_dim", raster_dim, 1)):
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if raster_size and (isinstance(raster_extent, bool) or not isinstance(raster_extent, (int, float))
+                            or not raster_extent > 0 or raster_extent == float("inf")):
+            raise ValueError(f"raster_extent must be a positive finite number, got {raster_extent!r}")
+        layout = None
+        if raster_size:
+            try:
+                layout = ObsLayout.from_n_channels(c_in)
+            except ValueError as e:
+                raise ValueError(f"raster_size={raster_size} needs an observation of the env's contract: {e}") from None
+        super().__init__(observation_space, features_dim=2 * attn_dim + (raster_dim if raster_size else 0))
         spec.check_coverage(n_rows, k)
         if egocentric and c_in < HEAD.stop:
             raise ValueError(f"egocentric needs the heading channels (cos, sin at {HEAD.start}, {HEAD.start + 1}); "
@@ -253,6 +310,7 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         self.attn = nn.ModuleList(OffsetAttention(attn_dim, spec.heads) for _ in range(n_attn_layers))
         self.fuse = nn.Sequential(nn.Linear(2 * attn_dim, attn_dim), nn.ReLU())
         self.neighbour_cache = NeighbourCache()
+        self.raster = EgoRaster(layout, raster_size, float(raster_extent), raster_dim) if raster_size else None
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         """(B, N, C_in) -> (B, 2 * D)"""
@@ -272,8 +330,13 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         # Same tensor, same neighbourhoods: the key for the neighbour cache.
         key = (obs.data_ptr(), tuple(obs.shape), obs.stride(), obs._version, self.fps_ordered)
         xyz = obs[..., XYZ]  # (B, N, 3)
-        if self.egocentric:
-            obs, xyz = _to_agent_frame(obs)
+        grid = None
+        if self.egocentric or self.raster is not None:
+            ego_obs, ego = _to_agent_frame(obs)
+            if self.raster is not None:
+                grid = self.raster(obs, ego, mask)  # (B, raster_dim)
+            if self.egocentric:
+                obs, xyz = ego_obs, ego
         x = self.embed(obs) * mask[..., None]  # (B, N, C)
         for block in self.blocks:
             key = (*key, block.mode, block.n_samples, block.k)  # the blocks so far decide the groups
@@ -284,4 +347,5 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         pooled = _masked_max(x, mask)  # (B, D)
         x = self.fuse(th.cat([x, pooled[:, None, :].expand_as(x)], dim=-1))  # (B, S, D)
         # The agent's row (row 0, always the first centroid) keeps the pose explicit.
-        return th.cat([_masked_max(x, mask), x[:, 0]], dim=-1)  # (B, 2D)
+        out = th.cat([_masked_max(x, mask), x[:, 0]], dim=-1)  # (B, 2D)
+        return out if grid is None else th.cat([out, grid.to(out.dtype)], dim=-1)  # (B, 2D + raster_dim)

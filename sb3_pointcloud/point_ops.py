@@ -147,3 +147,29 @@ class GroupedMaxMLP(th.autograd.Function):
                 g_point = th.zeros(ctx.n_rows, c_in, dtype=g_h.dtype, device=g_h.device)
                 g_point.index_add_(0, idx, g_h.view(bs * k, c_in))
         return g_point, g_centroid, None, None, g_weight, g_bias
+
+
+def rasterise(xy: th.Tensor, values: th.Tensor, mask: th.Tensor, size: int, extent: float) -> th.Tensor:
+    """Sum each valid point's values into the square grid cell under it.
+
+    The grid covers ``[-extent, extent)`` on both axes in ``size`` x ``size`` cells, axis 0 along
+    x and axis 1 along y; points outside it, and padding, add nothing.
+
+    :param xy: (B, N, 2) coordinates
+    :param values: (B, N, C) what each point adds to its cell
+    :param mask: (B, N) bool
+    :return: (B, C, size, size)
+    """
+    if xy.dim() != 3 or xy.shape[-1] != 2:
+        raise ValueError(f"xy must be (B, N, 2), got {tuple(xy.shape)}")
+    if values.dim() != 3 or values.shape[:2] != xy.shape[:2]:
+        raise ValueError(f"values must be (B, N, C) = {tuple(xy.shape[:2])} + (C,), got {tuple(values.shape)}")
+    if mask.shape != xy.shape[:2] or mask.dtype != th.bool:
+        raise ValueError(f"mask must be a bool (B, N) = {tuple(xy.shape[:2])}, got {mask.dtype} {tuple(mask.shape)}")
+    b, n, c = values.shape
+    cell = th.floor((xy + extent) * (size / (2.0 * extent))).long()  # (B, N, 2)
+    inside = mask & (cell >= 0).all(-1) & (cell < size).all(-1)
+    flat = (th.arange(b, device=xy.device)[:, None] * size + cell[..., 0]) * size + cell[..., 1]  # (B, N)
+    flat = th.where(inside, flat, b * size * size)  # one spare row takes what falls outside
+    out = values.new_zeros(b * size * size + 1, c).index_add_(0, flat.reshape(-1), values.reshape(b * n, c))
+    return out[:-1].view(b, size, size, c).permute(0, 3, 1, 2)

@@ -29,6 +29,8 @@ case "$variant" in
     reward) params=(aux_gain_coef:1.0 "aux_gain_labels:'reward'" "${BOOT[@]}") ;;  # labels every transition has
     nstep10_peek) params=(n_steps:10 "${PEEK[@]}" "${BOOT[@]}") ;;
     peek_term_n10) params=(n_steps:10 "${PEEK[@]}" "${TERM[@]}") ;;     # the default with 10-step returns
+    # + a bird's-eye grid of the points in the agent's frame, read by a small CNN beside the point network
+    peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}" "policy_kwargs:dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))") ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 run=logs/cloud_ablation/$variant/seed$seed
