@@ -165,3 +165,60 @@ def test_egocentric_extractor_runs_and_learns_its_gradients(env_obs):
     ex = _small(space, "Cs32h4", k=8, embed_dim=16, block_dims=(32,), attn_dim=32, egocentric=True)
     ex(obs).sum().backward()
     assert all(p.grad is not None for p in ex.parameters())
+
+
+def test_raster_grid_counts_the_envs_cells_in_the_agents_frame():
+    """The grid, read against the env's own map: with the agent facing +x (heading 0), the cell
+    at grid (c + dx, c + dy) holds log(1 + the number of points of each class) whose world cell
+    is (dx, dy) away from the agent's; after a quarter turn to the left the same points appear
+    rotated a quarter turn clockwise in the grid (the frame's orientation against the env's
+    moves: test_agent_frame_matches_the_envs_moves)."""
+    from sb3_pointcloud.extractor import _to_agent_frame
+    from search_coverage_envs.contract import ObsLayout, to_world
+
+    env = SearchCoverageEnv(sensor_resolution=(80, 48), trail=True)
+    env.reset(seed=5)
+    for a in (0, 0, 5, 0):
+        if env.action_masks()[a]:
+            env.step(a)
+    while env.pose[2] != 0:
+        env.step(5)
+    obs = th.as_tensor(env._observation())[None]
+    layout = ObsLayout.from_n_channels(obs.shape[-1])
+    g = 2 * env.grid_shape[0] + 1  # one grid cell per world cell, the agent's cell at the centre
+    ex = _small(env.observation_space, "Cs16h2", k=8, embed_dim=16, block_dims=(16,), attn_dim=16,
+                raster_size=g, raster_extent=g / (2 * scale(env.grid_shape)))
+    assert ex.features_dim == 2 * 16 + 128
+    mask = obs[..., -1] > 0.5
+    grid = ex.raster.grid(obs, _to_agent_frame(obs)[1], mask)[0]
+    ref = np.zeros(grid.shape)
+    pts, cls = layout.world_points(obs[0].numpy(), env.grid_shape)
+    agent = np.floor(to_world(obs[0, 0, :3].numpy(), env.grid_shape)[:2])
+    centre = g // 2
+    for p, k in zip(pts, cls):
+        d = np.floor(p[:2]) - agent  # world cells from the agent's (heading 0: the agent's frame)
+        ref[k, centre + int(d[0]), centre + int(d[1])] += 1
+    np.testing.assert_allclose(grid[: len(layout.classes)].numpy(), np.log1p(ref[: len(layout.classes)]), atol=1e-5)
+    assert ref[layout.classes.index("floor")].sum() > 20 and ref[layout.classes.index("trail")].sum() >= 1
+    # The same cloud seen facing +y (a quarter turn left): what was on the left is ahead, so
+    # the grid turns a quarter clockwise.
+    turned = obs.clone()
+    turned[0, 0, 3:5] = th.tensor([0.0, 1.0])
+    new = ex.raster.grid(turned, _to_agent_frame(turned)[1], mask)[0]
+    assert th.allclose(new, th.rot90(grid, k=-1, dims=(1, 2)), atol=1e-6)
+
+
+def test_raster_branch_learns_and_rejects_bad_settings(env_obs):
+    space, obs = env_obs
+    ex = _small(space, "Cs16h2", k=8, embed_dim=16, block_dims=(16,), attn_dim=16, raster_size=9, raster_dim=8)
+    out = ex(obs)
+    assert out.shape == (4, 40) and th.isfinite(out).all()
+    out.sum().backward()
+    assert all(p.grad is not None for p in ex.raster.parameters())
+    for kw, match in (({"raster_size": -1}, "raster_size must be"), ({"raster_size": 9, "raster_dim": 0}, "raster_dim must be"),
+                      ({"raster_size": 9, "raster_extent": 0.0}, "raster_extent must be"),
+                      ({"raster_size": 2.5}, "raster_size must be")):
+        with pytest.raises(ValueError, match=match):
+            _small(space, "Cs16h2", k=8, **kw)
+    with pytest.raises(ValueError, match="contract"):
+        PointCloudExtractor(spaces.Box(-1, 1, (65, 9), dtype=np.float32), arch="Cs16h2", k=8, raster_size=9)

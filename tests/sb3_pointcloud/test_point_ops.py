@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_pointcloud.point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn
+from sb3_pointcloud.point_ops import (GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn,
+                                      rasterise)
 from search_coverage_envs.voxel_map import fps_order
 
 
@@ -111,3 +112,37 @@ def test_grouped_max_mlp_only_computes_the_gradients_asked_for():
     out = GroupedMaxMLP.apply(per_point, per_centroid, idx, k, linear.weight, linear.bias)
     out.sum().backward()
     assert per_point.grad is None and per_centroid.grad is not None and linear.weight.grad is not None
+
+
+def test_rasterise_matches_a_loop_over_points(rng):
+    """Each valid point inside the square adds its values to the cell under it (numpy's
+    floor of the scaled coordinate); padding and points outside add nothing."""
+    b, n, c, size, extent = 3, 50, 4, 7, 1.5
+    xy = th.as_tensor(rng.uniform(-2.0, 2.0, size=(b, n, 2)), dtype=th.float32)
+    vals = th.as_tensor(rng.normal(size=(b, n, c)), dtype=th.float32)
+    mask = th.as_tensor(rng.random((b, n)) < 0.7)
+    ref = np.zeros((b, c, size, size))
+    for i in range(b):
+        for j in range(n):
+            x, y = xy[i, j].double().numpy()
+            ix, iy = int(np.floor((x + extent) / (2 * extent) * size)), int(np.floor((y + extent) / (2 * extent) * size))
+            if mask[i, j] and 0 <= ix < size and 0 <= iy < size:
+                ref[i, :, ix, iy] += vals[i, j].double().numpy()
+    out = rasterise(xy, vals, mask, size, extent)
+    assert out.shape == (b, c, size, size)
+    np.testing.assert_allclose(out.double().numpy(), ref, atol=1e-5)
+    assert (ref != 0).any(axis=1).sum() > 20, "the test must put points in many cells"
+
+
+def test_rasterise_passes_gradients_to_the_values_and_checks_shapes(rng):
+    xy = th.zeros(1, 3, 2)
+    vals = th.ones(1, 3, 2, requires_grad=True)
+    mask = th.tensor([[True, True, False]])
+    rasterise(xy, vals, mask, 4, 1.0).sum().backward()
+    assert vals.grad.tolist() == [[[1.0, 1.0], [1.0, 1.0], [0.0, 0.0]]]
+    with pytest.raises(ValueError, match="xy must be"):
+        rasterise(th.zeros(1, 3, 3), vals, mask, 4, 1.0)
+    with pytest.raises(ValueError, match="values must be"):
+        rasterise(xy, th.ones(1, 2, 2), mask, 4, 1.0)
+    with pytest.raises(ValueError, match="mask must be"):
+        rasterise(xy, vals, mask.float(), 4, 1.0)
