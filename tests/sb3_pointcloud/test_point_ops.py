@@ -1,11 +1,10 @@
-"""FPS, kNN and gather against brute-force numpy references."""
+"""FPS, kNN, gather and the raster against brute-force numpy references."""
 
 import numpy as np
 import pytest
 import torch as th
 
-from sb3_pointcloud.point_ops import (GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn,
-                                      rasterise)
+from sb3_pointcloud.point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn, rasterise
 from search_coverage_envs.voxel_map import fps_order
 
 
