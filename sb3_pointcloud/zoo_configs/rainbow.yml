@@ -51,13 +51,15 @@ SearchCoverage-v0: &cpu
   # sees only its observation). aux_gain_coef: 0.0 gives plain TD, the paper's setting.
   aux_gain_coef: 1.0
   aux_gain_labels: 'peek'
-  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True), optimizer_kwargs=dict(eps=1.5e-4))"
+  # raster_size=27: beside the point network, a bird's-eye grid of the points in the agent's
+  # frame (27 x 27 cells over the whole scene) read by a small CNN (docs/network.md).
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
 
 SearchCoverage-Clutter-v0: *cpu
 
 SearchCoverage-MultiRoom-v0:
   <<: *cpu
-  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True), optimizer_kwargs=dict(eps=1.5e-4))"
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
 
 # The paper's baseline-study preset: 20,000 episodes x 65 steps, epsilon 1 -> 0 over 200k
 # steps (0.1538 of 1.3M), learning from step 15k, C51 on [0, 415], Cs256s128h8 with K = 32,

@@ -6,8 +6,9 @@ what the code did before it.
     python tests/sb3_pointcloud/golden_run.py --out tests/sb3_pointcloud/data/golden_default.json
     python tests/sb3_pointcloud/golden_run.py --plain-td --out tests/sb3_pointcloud/data/golden_plain_td.json
 (run from the commit that is the reference; see the test for which one made each file).
-``--plain-td`` turns the default's two switches past plain TD off (the gain head and time-limit
-terminals), which gives the default as it was before issue 23.
+``--plain-td`` turns the default's switches past plain TD off (the gain head, time-limit
+terminals and the raster branch), which gives the default as it was before issue 23;
+``--no-raster`` turns off only the raster branch.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from sb3_pointcloud import CollisionFreeWrapper, Rainbow
 STEPS, LEARNING_STARTS, SEED = 240, 80, 3
 
 
-def record(steps: int = STEPS, plain_td: bool = False) -> dict:
+def record(steps: int = STEPS, plain_td: bool = False, raster: bool = True) -> dict:
     threads = th.get_num_threads()
     th.set_num_threads(1)  # the float order of a reduction depends on the thread count
     try:
@@ -40,6 +41,8 @@ def record(steps: int = STEPS, plain_td: bool = False) -> dict:
         kw.update(learning_starts=LEARNING_STARTS, seed=SEED, exploration_fraction=0.02, target_update_interval=40,
                   policy_kwargs=eval(conf["policy_kwargs"], {"dict": dict}),  # noqa: S307 - our YAML
                   replay_buffer_kwargs=eval(conf["replay_buffer_kwargs"], {"dict": dict}))  # noqa: S307
+        if plain_td or not raster:  # the extractor as it was before the raster branch
+            kw["policy_kwargs"]["features_extractor_kwargs"].pop("raster_size", None)
         if plain_td:
             kw["aux_gain_coef"] = 0.0
             kw["replay_buffer_kwargs"].pop("handle_timeout_termination", None)
@@ -70,9 +73,10 @@ def record(steps: int = STEPS, plain_td: bool = False) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True)
-    p.add_argument("--plain-td", action="store_true", help="the gain head and time-limit terminals off")
+    p.add_argument("--plain-td", action="store_true", help="the gain head, time-limit terminals and raster off")
+    p.add_argument("--no-raster", action="store_true", help="the raster branch off (the default of 5b8fa7e)")
     args = p.parse_args()
-    res = record(plain_td=args.plain_td)
+    res = record(plain_td=args.plain_td, raster=not args.no_raster)
     tmp = args.out + ".tmp"
     with open(tmp, "w") as f:
         json.dump(res, f)
