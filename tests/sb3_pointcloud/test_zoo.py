@@ -307,9 +307,11 @@ def test_shipped_cpu_sections_use_the_extractors_cpu_preset():
             if env_id.startswith("paper"):
                 continue
             ex = eval(section["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]  # noqa: S307 - our YAML
-            # MultiRoom's Rainbow is the one deliberate change: 64 centroids for the bigger map.
-            expected = {**CPU_PRESET, "arch": "Cs64h4"} if (algo, env_id) == ("rainbow", "SearchCoverage-MultiRoom-v0") \
-                else CPU_PRESET
+            # The deliberate changes: Rainbow adds the raster branch (issue 23), and MultiRoom's
+            # Rainbow has 64 centroids for the bigger map.
+            expected = {**CPU_PRESET, "raster_size": 27} if algo == "rainbow" else CPU_PRESET
+            if (algo, env_id) == ("rainbow", "SearchCoverage-MultiRoom-v0"):
+                expected = {**expected, "arch": "Cs64h4"}
             assert ex == expected, (algo, env_id)
             checked += 1
     assert checked == 9

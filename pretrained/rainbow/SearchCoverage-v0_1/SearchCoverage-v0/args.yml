@@ -2,7 +2,7 @@
 - - - algo
     - rainbow
   - - conf_file
-    - /work/exp/sb3_pointcloud/zoo_configs/rainbow.yml
+    - /work/exp15/sb3_pointcloud/zoo_configs/rainbow.yml
   - - device
     - auto
   - - env
@@ -18,9 +18,33 @@
   - - gym_packages
     - []
   - - hyperparams
-    - null
+    - aux_gain_coef: 1.0
+      aux_gain_labels: peek
+      policy_kwargs:
+        features_extractor_kwargs:
+          arch: Cs32h4
+          attn_dim: 64
+          block_dims: !!python/tuple
+          - 64
+          egocentric: true
+          embed_dim: 32
+          k: 20
+          raster_size: 27
+        n_atoms: 51
+        net_arch:
+        - 256
+        optimizer_kwargs:
+          eps: 0.00015
+        v_max: 415.0
+        v_min: 0.0
+      replay_buffer_kwargs:
+        alpha: 0.5
+        beta: 0.4
+        beta_final: 1.0
+        handle_timeout_termination: false
+        side_fraction: 0.0
   - - log_folder
-    - logs/main_seeds/seed2
+    - logs/cloud_ablation/peek_term_raster/seed1
   - - log_interval
     - -1
   - - max_total_trials
@@ -56,7 +80,7 @@
   - - save_replay_buffer
     - false
   - - seed
-    - 2
+    - 1
   - - storage
     - null
   - - study_name

@@ -39,12 +39,30 @@
   - - policy
     - PointCloudPolicy
   - - policy_kwargs
-    - dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4',
-      k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True), optimizer_kwargs=dict(eps=1.5e-4))
+    - features_extractor_kwargs:
+        arch: Cs32h4
+        attn_dim: 64
+        block_dims: !!python/tuple
+        - 64
+        egocentric: true
+        embed_dim: 32
+        k: 20
+        raster_size: 27
+      n_atoms: 51
+      net_arch:
+      - 256
+      optimizer_kwargs:
+        eps: 0.00015
+      v_max: 415.0
+      v_min: 0.0
   - - prioritized
     - true
   - - replay_buffer_kwargs
-    - dict(alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0, handle_timeout_termination=False)
+    - alpha: 0.5
+      beta: 0.4
+      beta_final: 1.0
+      handle_timeout_termination: false
+      side_fraction: 0.0
   - - target_update_interval
     - 2000
   - - train_freq
