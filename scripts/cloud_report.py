@@ -31,7 +31,7 @@ SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward 
            "peek_term_n10": "TD + simulator labels (peek)", "peek_term_raster": "TD + simulator labels (peek)"}
 DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "term": "time limits as terminals",
                "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
-               "peek_term_main": "peek_term retrained: the protocol's main seeds (results/main_seeds)",
+               "peek_term_main": "peek_term retrained: the protocol's main seeds of peek_term (results/peek_term_seeds)",
                "peek_term_f25": "peek_term with peek at a random 25 % of the steps",
                "peek_term_tf8": "peek_term with an update every 8 steps (half the updates)",
                "peek_term_margin": "peek_term + DQfD's margin loss toward the peeked best action",

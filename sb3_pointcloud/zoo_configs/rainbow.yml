@@ -6,10 +6,10 @@
 # README), the paper's exploration and Rainbow settings scaled to a CPU budget.
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
-  # 40k steps with the gain head and time-limit terminals: 337.6 / area 286.8 on layouts
-  # 1000-1029 over 3 seeds, against plain TD's 327.7 / 250.8, in 23-26 CPU-minutes a seed on
-  # one session's 2-core VM and 47-52 on others' of the same kind (docs/results.md, "Reading
-  # the cloud").
+  # 40k steps with the gain head, time-limit terminals and the raster branch: 347.2 / area
+  # 296.4 on layouts 1000-1029 over 5 seeds (without the raster 341.6 / 288.5 over 4; plain TD
+  # 327.7 / 250.8 over 3), in 38-42 CPU-minutes a seed with 5 runs on a 2-core VM
+  # (docs/results.md, "Reading the cloud" and "The raster branch").
   n_timesteps: !!float 4e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
