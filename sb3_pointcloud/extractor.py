@@ -22,7 +22,7 @@ from torch import nn
 from search_coverage_envs.contract import ObsLayout
 
 from .arch import ArchSpec
-from .checks import check_bool
+from .checks import check_bool, check_number
 from .point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn, rasterise
 
 # Coordinates and heading sit at the same channels in every layout of the contract; validity
@@ -281,12 +281,10 @@ class PointCloudExtractor(BaseFeaturesExtractor):
             raise ValueError(f"k must be >= 1 (a whole number), got {k!r}")
         if spec.blocks and len(block_dims) < len(spec.blocks):
             raise ValueError(f"block_dims {block_dims} needs one width per block of {spec} ({len(spec.blocks)})")
-        for name, value, low in (("raster_size", raster_size, 0), ("raster_dim", raster_dim, 1)):
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-        if raster_size and (isinstance(raster_extent, bool) or not isinstance(raster_extent, (int, float))
-                            or not raster_extent > 0 or raster_extent == float("inf")):
-            raise ValueError(f"raster_extent must be a positive finite number, got {raster_extent!r}")
+        check_number("raster_size", raster_size, 0, integer=True)
+        check_number("raster_dim", raster_dim, 1, integer=True)
+        if raster_size:
+            check_number("raster_extent", raster_extent, 0, low_open=True)
         layout = None
         if raster_size:
             try:
@@ -313,7 +311,7 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         self.raster = EgoRaster(layout, raster_size, float(raster_extent), raster_dim) if raster_size else None
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        """(B, N, C_in) -> (B, 2 * D)"""
+        """(B, N, C_in) -> (B, features_dim): 2 * D, plus raster_dim with the raster"""
         if observations.dim() != 3:
             raise ValueError(f"observations must be (B, N, C), got {tuple(observations.shape)}")
         with th.autocast("cpu", dtype=th.bfloat16, enabled=self.bf16 and observations.device.type == "cpu"):

@@ -11,12 +11,17 @@ cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 STEPS=${STEPS:-40000}
 variant=$1; seed=$2
-# Every variant sets both switches itself, so that it means the same whatever the YAML's default
-# is (plain TD until 5b8fa7e, peek_term since).
+# Every variant sets both switches and the network itself, so that it means the same whatever the
+# YAML's default is (plain TD until 5b8fa7e, peek_term until 1166daa, peek_term_raster since).
 RB="alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0"
 BOOT=("replay_buffer_kwargs:dict($RB, handle_timeout_termination=True)")   # time limits bootstrap
 TERM=("replay_buffer_kwargs:dict($RB, handle_timeout_termination=False)")  # time limits as terminals
 PEEK=(aux_gain_coef:1.0 "aux_gain_labels:'peek'")                          # simulator-only labels
+# The network too: the point network alone (the default until 1166daa), or with the raster branch.
+NET="n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], optimizer_kwargs=dict(eps=1.5e-4)"
+FE="arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True"
+POINTS=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE))")
+RASTER=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE, raster_size=27))")
 case "$variant" in
     base) params=(aux_gain_coef:0.0 "${BOOT[@]}") ;;                       # plain TD, the old default
     term) params=(aux_gain_coef:0.0 "${TERM[@]}") ;;
@@ -30,9 +35,10 @@ case "$variant" in
     nstep10_peek) params=(n_steps:10 "${PEEK[@]}" "${BOOT[@]}") ;;
     peek_term_n10) params=(n_steps:10 "${PEEK[@]}" "${TERM[@]}") ;;     # the default with 10-step returns
     # + a bird's-eye grid of the points in the agent's frame, read by a small CNN beside the point network
-    peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}" "policy_kwargs:dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))") ;;
+    peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}" "${RASTER[@]}") ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
+[ "$variant" = peek_term_raster ] || params+=("${POINTS[@]}")
 run=logs/cloud_ablation/$variant/seed$seed
 out=results/cloud_ablation/$variant/seed$seed
 zip=$run/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip

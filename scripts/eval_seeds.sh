@@ -3,7 +3,7 @@
 # it exists, plain play, then the report against greedy (results/baselines: greedy's trajectories
 # do not depend on the observation options, so its committed run is the same as a rerun).
 #   bash scripts/eval_seeds.sh 0 1 2
-#   LOGS=logs/cloud_ablation/peek_term_raster OUT=results/main_seeds_raster bash scripts/eval_seeds.sh 0 1 2
+#   LOGS=logs/cloud_ablation/peek_term_raster OUT=results/main_seeds bash scripts/eval_seeds.sh 0 1 2
 # (LOGS/OUT: the runs of another config, laid out as logs/main_seeds: <LOGS>/seed<S>/rainbow/...)
 set -euo pipefail
 cd "$(dirname "$0")/.."
