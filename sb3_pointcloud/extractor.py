@@ -243,6 +243,10 @@ class PointCloudExtractor(BaseFeaturesExtractor):
     :param raster_extent: half the grid's side, in the observation's normalised units (2.0: the
         whole scene from any pose, since coordinates lie in [-1, 1])
     :param raster_dim: the CNN's output width
+    :param point_net: False drops the point network (embedding blocks, attention): the features
+        are then the raster's ``raster_dim`` and the agent row's ``embed_dim`` (its pose and time
+        left, through the point-wise embedding). Needs the raster; a far cheaper forward, since
+        there is no FPS, kNN or attention (docs/network.md).
     """
 
     def __init__(
@@ -260,6 +264,7 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         raster_size: int = 0,
         raster_extent: float = 2.0,
         raster_dim: int = 128,
+        point_net: bool = True,
     ) -> None:
         if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 2:
             raise ValueError(f"observation_space must be a Box (N, C), got {observation_space}")
@@ -271,7 +276,8 @@ class PointCloudExtractor(BaseFeaturesExtractor):
             raise ValueError(f"observations need at least 4 channels (x, y, z, ..., valid), got {c_in}")
         if not isinstance(block_dims, (tuple, list)):
             raise ValueError(f"block_dims must be a tuple of widths, one per block, got {block_dims!r}")
-        for name, value in (("egocentric", egocentric), ("fps_ordered", fps_ordered), ("bf16", bf16)):
+        for name, value in (("egocentric", egocentric), ("fps_ordered", fps_ordered), ("bf16", bf16),
+                            ("point_net", point_net)):
             check_bool(name, value)
         for name, value in (("embed_dim", embed_dim), ("attn_dim", attn_dim), ("n_attn_layers", n_attn_layers),
                             *((f"block_dims[{i}]", d) for i, d in enumerate(block_dims))):
@@ -285,33 +291,40 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         check_number("raster_dim", raster_dim, 1, integer=True)
         if raster_size:
             check_number("raster_extent", raster_extent, 0, low_open=True)
+        elif not point_net:
+            raise ValueError("point_net=False needs the raster (raster_size > 0): without either there are no features")
         layout = None
         if raster_size:
             try:
                 layout = ObsLayout.from_n_channels(c_in)
             except ValueError as e:
                 raise ValueError(f"raster_size={raster_size} needs an observation of the env's contract: {e}") from None
-        super().__init__(observation_space, features_dim=2 * attn_dim + (raster_dim if raster_size else 0))
-        spec.check_coverage(n_rows, k)
+        points_dim = 2 * attn_dim if point_net else embed_dim
+        super().__init__(observation_space, features_dim=points_dim + (raster_dim if raster_size else 0))
+        if point_net:
+            spec.check_coverage(n_rows, k)
         if egocentric and c_in < HEAD.stop:
             raise ValueError(f"egocentric needs the heading channels (cos, sin at {HEAD.start}, {HEAD.start + 1}); "
                              f"observations have {c_in}")
         self.spec, self.k, self.fps_ordered, self.bf16 = spec, k, fps_ordered, bf16
-        self.egocentric = egocentric
+        self.egocentric, self.point_net = egocentric, point_net
         self.embed = nn.Sequential(nn.Linear(c_in, embed_dim), nn.ReLU(), nn.Linear(embed_dim, embed_dim), nn.ReLU())
-        blocks, c = [], embed_dim
-        for s, width in zip(spec.blocks, block_dims):
-            blocks.append(EmbeddingBlock(c, width, s, k, spec.mode))
-            c = width
-        self.blocks = nn.ModuleList(blocks)
-        self.to_attn = nn.Linear(c, attn_dim) if c != attn_dim else nn.Identity()
-        self.attn = nn.ModuleList(OffsetAttention(attn_dim, spec.heads) for _ in range(n_attn_layers))
-        self.fuse = nn.Sequential(nn.Linear(2 * attn_dim, attn_dim), nn.ReLU())
         self.neighbour_cache = NeighbourCache()
+        if point_net:
+            blocks, c = [], embed_dim
+            for s, width in zip(spec.blocks, block_dims):
+                blocks.append(EmbeddingBlock(c, width, s, k, spec.mode))
+                c = width
+            self.blocks = nn.ModuleList(blocks)
+            self.to_attn = nn.Linear(c, attn_dim) if c != attn_dim else nn.Identity()
+            self.attn = nn.ModuleList(OffsetAttention(attn_dim, spec.heads) for _ in range(n_attn_layers))
+            self.fuse = nn.Sequential(nn.Linear(2 * attn_dim, attn_dim), nn.ReLU())
+        # Built last, so that the point network's initial weights do not depend on the raster.
         self.raster = EgoRaster(layout, raster_size, float(raster_extent), raster_dim) if raster_size else None
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        """(B, N, C_in) -> (B, features_dim): 2 * D, plus raster_dim with the raster"""
+        """(B, N, C_in) -> (B, features_dim): 2 * D, plus raster_dim with the raster (raster_dim +
+        embed_dim without the point network)"""
         if observations.dim() != 3:
             raise ValueError(f"observations must be (B, N, C), got {tuple(observations.shape)}")
         with th.autocast("cpu", dtype=th.bfloat16, enabled=self.bf16 and observations.device.type == "cpu"):
@@ -319,6 +332,8 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         return feats.float()
 
     def _features(self, obs: th.Tensor) -> th.Tensor:
+        if not self.point_net:
+            return self._grid_features(obs)
         mask = obs[..., -1] > 0.5  # (B, N); validity is the contract's last channel
         # Valid rows come first, so the padding past the fullest cloud of the batch can go:
         # the same result, and early in an episode far less work.
@@ -347,3 +362,10 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         # The agent's row (row 0, always the first centroid) keeps the pose explicit.
         out = th.cat([_masked_max(x, mask), x[:, 0]], dim=-1)  # (B, 2D)
         return out if grid is None else th.cat([out, grid.to(out.dtype)], dim=-1)  # (B, 2D + raster_dim)
+
+    def _grid_features(self, obs: th.Tensor) -> th.Tensor:
+        """Without the point network: the raster beside the agent row's embedding."""
+        mask = obs[..., -1] > 0.5
+        grid = self.raster(obs, _to_agent_frame(obs)[1], mask)  # (B, raster_dim)
+        agent = self.embed(obs[:, 0])  # (B, embed_dim): world pose, heading, time left
+        return th.cat([grid, agent.to(grid.dtype)], dim=-1)

@@ -22,6 +22,9 @@ NET="n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], optimizer_kwargs=dict(e
 FE="arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True"
 POINTS=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE))")
 RASTER=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE, raster_size=27))")
+# ... or the raster alone (no point network: the grid's CNN beside the agent row's embedding)
+GRID=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE, raster_size=27, point_net=False))")
+net=("${POINTS[@]}")
 case "$variant" in
     base) params=(aux_gain_coef:0.0 "${BOOT[@]}") ;;                       # plain TD, the old default
     term) params=(aux_gain_coef:0.0 "${TERM[@]}") ;;
@@ -35,10 +38,12 @@ case "$variant" in
     nstep10_peek) params=(n_steps:10 "${PEEK[@]}" "${BOOT[@]}") ;;
     peek_term_n10) params=(n_steps:10 "${PEEK[@]}" "${TERM[@]}") ;;     # the default with 10-step returns
     # + a bird's-eye grid of the points in the agent's frame, read by a small CNN beside the point network
-    peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}" "${RASTER[@]}") ;;
+    peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;  # the default since 1166daa
+    term_raster) params=(aux_gain_coef:0.0 "${TERM[@]}"); net=("${RASTER[@]}") ;;  # its plain-TD row
+    peek_term_grid) params=("${PEEK[@]}" "${TERM[@]}"); net=("${GRID[@]}") ;;       # the raster alone: the CPU budget
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
-[ "$variant" = peek_term_raster ] || params+=("${POINTS[@]}")
+params+=("${net[@]}")
 run=logs/cloud_ablation/$variant/seed$seed
 out=results/cloud_ablation/$variant/seed$seed
 zip=$run/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip
