@@ -28,7 +28,8 @@ SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward 
            "nstep10_peek": "TD + simulator labels (peek)", "peek_term_f25": "TD + simulator labels (peek, 1 step in 4)",
            "peek_term_main": "TD + simulator labels (peek)", "peek_term_tf8": "TD + simulator labels (peek)",
            "peek_term_margin": "TD + simulator labels (peek: gains and the greedy action)",
-           "peek_term_n10": "TD + simulator labels (peek)", "peek_term_raster": "TD + simulator labels (peek)"}
+           "peek_term_n10": "TD + simulator labels (peek)", "peek_term_raster": "TD + simulator labels (peek)",
+           "term_raster": "plain TD", "peek_term_grid": "TD + simulator labels (peek)"}
 DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "term": "time limits as terminals",
                "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
                "peek_term_main": "peek_term retrained: the protocol's main seeds of peek_term (results/peek_term_seeds)",
@@ -37,8 +38,10 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "ter
                "peek_term_margin": "peek_term + DQfD's margin loss toward the peeked best action",
                "peek_term_n10": "peek_term with 10-step returns (3 in the default)",
                "peek_term_raster": "peek_term + a bird's-eye grid in the agent's frame, read by a CNN (raster_size 27)",
+               "term_raster": "time limits as terminals + the raster branch: the raster default's plain-TD row",
+               "peek_term_grid": "peek_term + the raster alone (point_net=False: no point network)",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
-DEFAULT = "peek_term"  # the shipped config since 5b8fa7e
+DEFAULT = "peek_term_raster"  # the shipped config since 1166daa
 
 
 def cpu_seconds(path: str) -> float:
@@ -141,7 +144,8 @@ def plot_curves(runs: dict, greedy_level: float, path: str) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4), dpi=110)
     colours = {"base": "#555555", "term": "#8c564b", "peek": "#1f77b4", "peek_term": "#d62728", "reward": "#2ca02c",
                "peek_term_f25": "#ff7f0e", "peek_term_main": "#9467bd", "peek_term_tf8": "#17becf",
-               "peek_term_margin": "#e377c2", "peek_term_n10": "#8c564b", "peek_term_raster": "#bcbd22"}
+               "peek_term_margin": "#e377c2", "peek_term_n10": "#8c564b", "peek_term_raster": "#bcbd22",
+               "term_raster": "#7f7f7f", "peek_term_grid": "#000080"}
     for variant, seeds in runs.items():
         for k, s in enumerate(sorted(seeds)):
             c = seeds[s]["curve"]

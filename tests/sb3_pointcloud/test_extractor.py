@@ -222,3 +222,40 @@ def test_raster_branch_learns_and_rejects_bad_settings(env_obs):
             _small(space, "Cs16h2", k=8, **kw)
     with pytest.raises(ValueError, match="contract"):
         PointCloudExtractor(spaces.Box(-1, 1, (65, 9), dtype=np.float32), arch="Cs16h2", k=8, raster_size=9)
+
+
+def test_raster_alone_reads_the_grid_and_the_agent_row_only(env_obs, rng):
+    """point_net=False: no point network, and features that depend on the cloud only through
+    the grid: the order of the rows, padding and the points' heights do not matter (the grid
+    holds counts per class over x, y), while moving the points to other cells does."""
+    space, obs = env_obs
+    th.manual_seed(0)
+    ex = _small(space, "Cs16h2", k=8, embed_dim=16, raster_size=9, raster_dim=8, point_net=False).eval()
+    assert ex.features_dim == 8 + 16
+    assert not hasattr(ex, "blocks") and not hasattr(ex, "attn")
+    with th.no_grad():
+        ref = ex(obs)
+        assert ref.shape == (4, 24) and th.isfinite(ref).all()
+        np.testing.assert_allclose(ex(_shuffle_valid(obs, rng)).numpy(), ref.numpy(), atol=1e-5)
+        padded = th.cat([obs, th.zeros(len(obs), 37, obs.shape[2])], dim=1)
+        np.testing.assert_allclose(ex(padded).numpy(), ref.numpy(), atol=1e-5)
+        lifted = obs.clone()
+        lifted[:, 1:, 2] = lifted[:, 1:, 2] * 0.5 + 0.1
+        np.testing.assert_allclose(ex(lifted).numpy(), ref.numpy(), atol=1e-5)
+        moved = obs.clone()
+        moved[:, 1:, 0] = -moved[:, 1:, 0]  # the points mirrored in world x: most land in other cells
+        assert not th.allclose(ex(moved), ref, atol=1e-4)
+    with_points = _small(space, "Cs16h2", k=8, embed_dim=16, block_dims=(16,), attn_dim=16, raster_size=9, raster_dim=8)
+    with th.no_grad():
+        assert not th.allclose(with_points(lifted)[:, :32], with_points(obs)[:, :32], atol=1e-4)  # the point net reads z
+    ex.train()
+    ex(obs).sum().backward()
+    assert all(p.grad is not None for p in ex.parameters())
+
+
+def test_raster_alone_needs_the_raster():
+    space = spaces.Box(-1, 1, (65, 11), dtype=np.float32)
+    with pytest.raises(ValueError, match="point_net=False needs the raster"):
+        _small(space, "Cs16h2", k=8, point_net=False)
+    with pytest.raises(ValueError, match="point_net must be True or False"):
+        _small(space, "Cs16h2", k=8, raster_size=9, point_net="no")
