@@ -16,13 +16,16 @@ THREADS=${THREADS:-1}
 ENV_ID=SearchCoverage-$SCENE-v0
 run=logs/scene_agents/$SCENE/seed$SEED
 dir=$run/rainbow/${ENV_ID}_1
+out=results/baselines_$SCENE/rainbow_seed$SEED
 if [ ! -f "$dir/$ENV_ID.zip" ]; then
     resume=()
     [ -f "$dir/checkpoint/model.zip" ] && resume=(-i "$dir/checkpoint/model.zip")
-    OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud train --algo rainbow --env "$ENV_ID" -n "$STEPS" -f "$run" \
+    # The training's CPU time (user + system, one line per process: a resumed run adds one).
+    mkdir -p "$out"
+    OMP_NUM_THREADS=$THREADS /usr/bin/time -a -o "$out/cpu.txt" -f '%U %S %e' \
+        $PY -m sb3_pointcloud train --algo rainbow --env "$ENV_ID" -n "$STEPS" -f "$run" \
         --eval-freq 10000 --eval-episodes 10 --seed "$SEED" --num-threads "$THREADS" "${resume[@]}"
 fi
-out=results/baselines_$SCENE/rainbow_seed$SEED
 label=logs/scene_agents/${SCENE}_rainbow_seed$SEED.zip  # a short, distinct agent label
 cp "$dir/$ENV_ID.zip" "$label"
 OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud evaluate --agents "$label" --env "$ENV_ID" \
