@@ -88,9 +88,13 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("root", nargs="?", default="results/cloud_ablation")
     p.add_argument("--reps", type=int, default=2000, help="rliable's bootstrap repetitions (fewer: faster, wider CIs)")
+    p.add_argument("--against", default=DEFAULT,
+                   help=f"the variant of the P(> X) column beside base's (default: the shipped config, {DEFAULT})")
     a = p.parse_args()
     if a.reps < 1:
         p.error(f"--reps must be >= 1, got {a.reps}")
+    if a.against not in SIGNALS:
+        p.error(f"--against must be one of {sorted(SIGNALS)}, got {a.against!r}")
     base = load(os.path.join(a.root, "baselines"))
     greedy, la2 = base["greedy"], base["lookahead-2"]
     runs = collect(a.root)
@@ -99,7 +103,7 @@ def main() -> int:
         f"{greedy['auc'].mean():.1f}; lookahead-2 {la2['final'].mean():.1f}, area {la2['auc'].mean():.1f}.",
         "",
         "| variant | signals | seeds | step 100 per seed | mean | IQM [95 % CI] | area per seed | mean area | "
-        f"P(> greedy) step 100 / area | P(> base) step 100 / area | P(> {DEFAULT}) step 100 / area | "
+        f"P(> greedy) step 100 / area | P(> base) step 100 / area | P(> {a.against}) step 100 / area | "
         "CPU min per seed | CPU min to greedy's level (training evals) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -111,14 +115,14 @@ def main() -> int:
         iqm = stats.iqm(finals, reps=a.reps)
         poi_f = stats.probability_of_improvement(finals, greedy["final"][None], reps=a.reps)[0]
         poi_a = stats.probability_of_improvement(aucs, greedy["auc"][None], reps=a.reps)[0]
-        vs_base, vs_default = (_against(runs, ref, variant, finals, aucs, a.reps) for ref in ("base", DEFAULT))
+        vs_base, vs_default = (_against(runs, ref, variant, finals, aucs, a.reps) for ref in ("base", a.against))
         cpu = [seeds[s]["cpu_s"] / 60 for s in order]
         reach = [cpu_to_reach(seeds[s]["curve"], float(greedy["final"].mean())) for s in order]
         report[variant] = {"seeds": order, "final_per_seed": finals.mean(1).round(2).tolist(),
                            "auc_per_seed": aucs.mean(1).round(2).tolist(), "final_iqm": [round(v, 2) for v in iqm],
                            "p_improvement_final": round(poi_f, 3), "p_improvement_auc": round(poi_a, 3),
                            "p_improvement_over_base": None if vs_base is None else [round(v, 3) for v in vs_base],
-                           f"p_improvement_over_{DEFAULT}": None if vs_default is None else [round(v, 3) for v in vs_default],
+                           f"p_improvement_over_{a.against}": None if vs_default is None else [round(v, 3) for v in vs_default],
                            "cpu_minutes": [round(c, 1) for c in cpu],
                            "cpu_minutes_to_greedy_level": [None if r is None else round(r, 1) for r in reach]}
         fmt = lambda xs: ", ".join(f"{x:.1f}" for x in xs)  # noqa: E731
