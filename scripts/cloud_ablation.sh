@@ -41,6 +41,8 @@ case "$variant" in
     peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;  # the default since 1166daa
     term_raster) params=(aux_gain_coef:0.0 "${TERM[@]}"); net=("${RASTER[@]}") ;;  # its plain-TD row
     peek_term_grid) params=("${PEEK[@]}" "${TERM[@]}"); net=("${GRID[@]}") ;;       # the raster alone: the CPU budget
+    # + the greedy teacher in exploration: half the exploratory steps take the peeked best action
+    peek_term_raster_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${RASTER[@]}") ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 params+=("${net[@]}")

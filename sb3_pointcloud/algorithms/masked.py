@@ -137,7 +137,7 @@ class MaskedMixin:
         masks = self._env_masks()
         eps = 1.0 if self.num_timesteps < learning_starts else self.exploration_rate
         explore = np.random.random(n_envs) < eps
-        proposal = np.random.randint(self.action_space.n, size=n_envs)
+        proposal = self._explore_proposal(n_envs)
         q = None  # one forward per step at most: the greedy proposal and the masked re-argmax share it
         if not explore.all():
             self.policy.set_training_mode(False)
@@ -166,6 +166,11 @@ class MaskedMixin:
                 replacement = np.where(rand, replacement, self._argmax_legal(q_bad, masks[bad]))
             actions[bad] = replacement
         return actions, actions
+
+    def _explore_proposal(self, n_envs: int) -> np.ndarray:
+        """The action an exploratory step proposes in each env: uniform over all actions (an illegal
+        one goes to the side store and is replaced by a random legal one)."""
+        return np.random.randint(self.action_space.n, size=n_envs)
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
         for done, info in zip(dones, infos):

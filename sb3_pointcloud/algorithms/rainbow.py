@@ -106,7 +106,7 @@ class Rainbow(MaskedAlgorithm, DQN):
                  prioritized: bool = True, double_q: bool = True, policy_kwargs: dict | None = None,
                  aux_gain_coef: float = 0.0, aux_gain_labels: str = "peek", aux_gain_peek_fraction: float = 1.0,
                  aux_margin_coef: float = 0.0, aux_margin: float = 5.0, aux_margin_fade_score: float | None = None,
-                 aux_margin_fade_steps: int = 10_000, **kwargs) -> None:
+                 aux_margin_fade_steps: int = 10_000, explore_greedy: float = 0.0, **kwargs) -> None:
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("optimizer_kwargs", {"eps": 1.5e-4})
         if isinstance(aux_gain_coef, bool) or not isinstance(aux_gain_coef, (int, float)) \
@@ -129,6 +129,12 @@ class Rainbow(MaskedAlgorithm, DQN):
         if aux_margin_fade_score is not None and not aux_margin_coef > 0:
             raise ValueError(f"aux_margin_fade_score={aux_margin_fade_score!r} fades the margin loss, which is off: "
                              f"set aux_margin_coef > 0")
+        if isinstance(explore_greedy, bool) or not isinstance(explore_greedy, (int, float)) \
+                or not 0 <= explore_greedy <= 1:
+            raise ValueError(f"explore_greedy must be a number in [0, 1], got {explore_greedy!r}")
+        if explore_greedy > 0 and aux_gain_labels != "peek":
+            raise ValueError(f"explore_greedy > 0 needs aux_gain_labels='peek' (the teacher's action is the argmax of "
+                             f"the peeked gains), got aux_gain_labels={aux_gain_labels!r}")
         if aux_margin_coef > 0 and aux_gain_labels != "peek":
             raise ValueError(f"aux_margin_coef > 0 needs aux_gain_labels='peek' (the teacher's action is the argmax of "
                              f"the peeked gains), got aux_gain_labels={aux_gain_labels!r}")
@@ -137,6 +143,7 @@ class Rainbow(MaskedAlgorithm, DQN):
         self.aux_margin_coef, self.aux_margin = float(aux_margin_coef), float(aux_margin)
         self.aux_margin_fade_score = None if aux_margin_fade_score is None else float(aux_margin_fade_score)
         self.aux_margin_fade_steps = int(aux_margin_fade_steps)
+        self.explore_greedy = float(explore_greedy)
         self.margin_fade_start: int | None = None  # the env step the fade began (saved with the model)
         if self.aux_gain_coef > 0:
             policy_kwargs["aux_gain"] = True
@@ -174,12 +181,30 @@ class Rainbow(MaskedAlgorithm, DQN):
         return np.expm1(head.float().cpu().numpy())
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_peek_rng"]
+        return [*super()._excluded_save_params(), "_peek_rng", "_teacher_rng", "_step_gains"]
 
     def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1):
-        if self._uses_peek and self._peek_now():
-            self.replay_buffer.stage_gains(self._peek_gains())
+        self._step_gains = None
+        teacher = getattr(self, "explore_greedy", 0.0) > 0  # a model saved before the switch has none
+        if (self._uses_peek or teacher) and self._peek_now():
+            gains = self._peek_gains()
+            if self._uses_peek:
+                self.replay_buffer.stage_gains(gains)
+            self._step_gains = gains
         return super()._sample_action(learning_starts, action_noise, n_envs)
+
+    def _explore_proposal(self, n_envs: int) -> np.ndarray:
+        """A random action, or, at a share ``explore_greedy`` of the exploratory steps whose peek
+        shows some gain, the peeked best action (the greedy oracle's: the lowest index of ties)."""
+        proposal = super()._explore_proposal(n_envs)
+        gains = getattr(self, "_step_gains", None)
+        if getattr(self, "explore_greedy", 0.0) <= 0 or gains is None:
+            return proposal
+        if getattr(self, "_teacher_rng", None) is None:  # also after a load: the generator is not saved
+            self._teacher_rng = np.random.default_rng(None if self.seed is None else (self.seed, 29))
+        teach = (self._teacher_rng.random(n_envs) < self.explore_greedy) & (gains.max(axis=1) > 0)
+        self._n_teacher = getattr(self, "_n_teacher", 0) + int(teach.sum())
+        return np.where(teach, gains.argmax(axis=1), proposal)
 
     @property
     def _uses_peek(self) -> bool:
@@ -226,6 +251,8 @@ class Rainbow(MaskedAlgorithm, DQN):
         super().train(gradient_steps, batch_size)
         if getattr(self, "aux_margin_fade_score", None) is not None:
             self.logger.record("train/aux_margin_weight", self.margin_weight)
+        if getattr(self, "explore_greedy", 0.0) > 0 and self._n_proposals:
+            self.logger.record("rollout/teacher_share", getattr(self, "_n_teacher", 0) / self._n_proposals)
 
     def _losses(self, data) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         margin_coef = self.margin_weight
