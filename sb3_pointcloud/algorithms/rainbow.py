@@ -14,7 +14,7 @@ cross-entropy a few per batch outweigh the rest: on the tiny test config the pol
 to turning in place (the figures: docs/results.md, "Rainbow and the side store"). The masks
 keep collisions out at run time, so nothing has to be learnt about them for the masked policy.
 
-Three switches reach past plain TD, all off by default:
+Four switches reach past plain TD, all off by default:
 
 - ``aux_gain_coef`` > 0 adds a gain head to the policy (``aux_gain=True``) and the loss
   ``aux_gain_coef * mean (head(s)_a - log(1 + g_a))^2`` over the labelled actions, from the
@@ -42,6 +42,13 @@ Three switches reach past plain TD, all off by default:
   teacher's mean return on such layouts, e.g. greedy's from ``evaluate --agents greedy``),
   the loss's weight falls linearly to 0 over ``aux_margin_fade_steps`` env steps, and stays
   there. The step it began is saved with the model, so a resumed run goes on fading.
+- ``explore_greedy`` = p > 0 puts the greedy oracle into exploration: at a share p of the
+  exploratory steps (every step before ``learning_starts``, then the ε share) where the peek
+  shows some gain, the proposal is the peeked best action (the lowest index of ties, as
+  ``GreedyOracle``) instead of a uniform draw (a generator of its own, seeded from ``seed``).
+  The replay holds the teacher's early play within the agent's own episodes, with no separate
+  demonstration store; TD learns from it off-policy. Needs ``aux_gain_labels="peek"``;
+  simulator-only, training only. Logged as ``rollout/teacher_share``.
 - Time limits as terminals: ``replay_buffer_kwargs={"handle_timeout_termination": False}``.
   Right when the time left is in the observation (``time_feature=True``), as Pardo et al.
   2018 show; without it, keep the default (bootstrap at a timeout).
