@@ -316,9 +316,10 @@ class SearchCoverageEnv(gym.Env):
         return self._scan(pose)[0]
 
     def _scan(self, pose) -> tuple[np.ndarray, np.ndarray]:
-        # Until the next step changes the map (or the scan seed), a pose's scan is the same:
-        # memoised, so look-ahead over many paths scans each pose once, and the step that
-        # follows a peek reuses the peeked pose's scan.
+        # A pose's scan depends on the layout and, with noise, on the step's scan seed, not on
+        # the map: memoised for the layout (noiseless) or until the next step (noisy). Look-ahead
+        # over many paths and the six peeks of each step then scan each pose once, and the step
+        # that follows a peek reuses the peeked scan.
         scan = self._peek_memo.get(pose)
         if scan is None:
             scan = self._peek_memo[pose] = self.view.scan(pose, self._scan_rng())
@@ -402,7 +403,8 @@ class SearchCoverageEnv(gym.Env):
     def _scan_into_map(self, pose) -> np.ndarray:
         keys, reps = self._scan(pose)
         self._scan_seed = int(self.np_random.integers(2**63))
-        self._peek_memo = {}
+        if self.config.sensor.noisy:  # the next step's scans draw new noise
+            self._peek_memo = {}
         self._last_export = None
         return self.map.insert(keys, reps)
 

@@ -129,6 +129,55 @@ def test_peeking_before_each_step_changes_no_observation_or_reward(noise):
         options = {"pose": (x, y, (heading + 1) % 4)}  # a peeked pose, in the next episode's layout
 
 
+class _NoMemo(SearchCoverageEnv):
+    """The reference: every scan cast afresh, nothing remembered."""
+
+    def _scan(self, pose):
+        return self.view.scan(pose, self._scan_rng())
+
+
+class _CountingScans(SearchCoverageEnv):
+    def _scan(self, pose):
+        before = self._peek_memo.get(pose)
+        scan = super()._scan(pose)
+        if before is None:
+            self.cast.append(pose)
+        return scan
+
+
+@pytest.mark.parametrize("noise", [{}, {"depth_noise": 0.02, "dropout": 0.1}], ids=["exact", "noisy"])
+def test_remembered_scans_play_the_episode_an_env_that_casts_every_scan_plays(noise):
+    """Noiseless, a pose's scan is kept for the layout: an episode that revisits poses and peeks
+    around them must match, step by step, the env that casts every scan afresh; each pose is cast
+    once per layout, and a new layout casts again."""
+    ref, env = _NoMemo(**noise, **SMALL), _CountingScans(**noise, **SMALL)
+    env.cast = []
+    rng = np.random.default_rng(5)
+    for episode in range(2):
+        a_obs, _ = ref.reset(seed=20 + episode)
+        b_obs, _ = env.reset(seed=20 + episode)
+        env.cast.clear()
+        np.testing.assert_array_equal(a_obs, b_obs)
+        visited, a = [env.pose], 0
+        for t in range(40):
+            legal = np.flatnonzero(ref.action_masks())
+            assert [ref.peek(int(b)) for b in legal] == [env.peek(int(b)) for b in legal]
+            # back and forth: turns and moves that return to poses already scanned
+            a = int(rng.choice(legal)) if t % 2 == 0 else int({0: 1, 1: 0, 2: 3, 3: 2, 4: 5, 5: 4}[a])
+            if not ref.action_masks()[a]:
+                a = int(legal[0])
+            a_obs, ra, *_ = ref.step(a)
+            b_obs, rb, *_ = env.step(a)
+            assert ra == rb
+            np.testing.assert_array_equal(a_obs, b_obs)
+            visited.append(env.pose)
+        assert len(set(visited)) < len(visited)  # the episode came back to some poses
+        if noise:
+            assert len(env.cast) > len(set(env.cast))  # new noise each step: a pose is cast again
+        else:
+            assert len(env.cast) == len(set(env.cast))  # each pose once for the layout
+
+
 def test_reward_is_the_difference_of_info_counts(rng):
     env = SearchCoverageEnv(**SMALL)
     _, info = env.reset(seed=0)
