@@ -43,6 +43,7 @@ case "$variant" in
     peek_term_grid) params=("${PEEK[@]}" "${TERM[@]}"); net=("${GRID[@]}") ;;       # the raster alone: the CPU budget
     # + the greedy teacher in exploration: half the exploratory steps take the peeked best action
     peek_term_raster_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${RASTER[@]}") ;;
+    peek_term_grid_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${GRID[@]}") ;;  # ... on the raster alone
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 params+=("${net[@]}")
