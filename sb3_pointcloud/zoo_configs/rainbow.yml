@@ -9,7 +9,9 @@ SearchCoverage-v0: &cpu
   # 40k steps with the gain head, time-limit terminals and the raster branch: 347.2 / area
   # 296.4 on layouts 1000-1029 over 5 seeds (without the raster 341.6 / 288.5 over 4; plain TD,
   # aux_gain_coef 0, 327.6 / 257.2 over 3), in 38-42 CPU-minutes a seed with 5 runs on a 2-core
-  # VM (docs/results.md, "Reading the cloud", "The raster branch" and "The raster alone").
+  # VM; 24.5 with 3 runs since the env keeps each pose's scan for the layout (docs/results.md,
+  # "Reading the cloud", "The raster branch", "The raster alone" and "The greedy teacher").
+  # explore_greedy (the greedy teacher in exploration) stays 0: level with this over 5 seeds.
   n_timesteps: !!float 4e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
