@@ -9,7 +9,7 @@ SearchCoverage-v0: &cpu
   # 40k steps with the gain head, time-limit terminals and the raster branch: 347.2 / area
   # 296.4 on layouts 1000-1029 over 5 seeds (without the raster 341.6 / 288.5 over 4; plain TD,
   # aux_gain_coef 0, 327.6 / 257.2 over 3), in 38-42 CPU-minutes a seed with 5 runs on a 2-core
-  # VM; 24.5 with 3 runs since the env keeps each pose's scan for the layout (docs/results.md,
+  # VM; 24.5 with 3 runs, 22.9 alone, since the env keeps each pose's scan for the layout (results.md,
   # "Reading the cloud", "The raster branch", "The raster alone" and "The greedy teacher").
   # explore_greedy (the greedy teacher in exploration) stays 0: level with this over 5 seeds.
   n_timesteps: !!float 4e4
