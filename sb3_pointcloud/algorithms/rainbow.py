@@ -192,7 +192,10 @@ class Rainbow(MaskedAlgorithm, DQN):
 
     def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1):
         self._step_gains = None
-        teacher = getattr(self, "explore_greedy", 0.0) > 0  # a model saved before the switch has none
+        # The teacher needs the peeks only while some step can explore (a model saved before the
+        # switch has no explore_greedy).
+        teacher = getattr(self, "explore_greedy", 0.0) > 0 and (
+            self.num_timesteps < learning_starts or self.exploration_rate > 0)
         if (self._uses_peek or teacher) and self._peek_now():
             gains = self._peek_gains()
             if self._uses_peek:

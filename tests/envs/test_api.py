@@ -153,10 +153,12 @@ def test_remembered_scans_play_the_episode_an_env_that_casts_every_scan_plays(no
     ref, env = _NoMemo(**noise, **SMALL), _CountingScans(**noise, **SMALL)
     env.cast = []
     rng = np.random.default_rng(5)
+    options = None
     for episode in range(2):
-        a_obs, _ = ref.reset(seed=20 + episode)
-        b_obs, _ = env.reset(seed=20 + episode)
+        a_obs, _ = ref.reset(seed=20 + episode, options=options)
         env.cast.clear()
+        b_obs, _ = env.reset(seed=20 + episode, options=options)
+        assert env.cast == [env.pose]  # the start is cast, in the second layout too (where it was seen)
         np.testing.assert_array_equal(a_obs, b_obs)
         visited, a = [env.pose], 0
         for t in range(40):
@@ -176,6 +178,7 @@ def test_remembered_scans_play_the_episode_an_env_that_casts_every_scan_plays(no
             assert len(env.cast) > len(set(env.cast))  # new noise each step: a pose is cast again
         else:
             assert len(env.cast) == len(set(env.cast))  # each pose once for the layout
+        options = {"pose": env.pose}  # the next layout starts where this one ended
 
 
 def test_reward_is_the_difference_of_info_counts(rng):

@@ -43,20 +43,24 @@ def test_at_share_1_exploration_plays_the_greedy_oracles_episode():
 
 
 def test_a_share_takes_the_teacher_at_about_that_rate_where_some_action_gains():
-    model = Rainbow("PointCloudPolicy", _env(n_envs=1), explore_greedy=0.5, aux_gain_coef=1.0, **ALL_EXPLORE)
-    model.learn(400)
-    buf = model.replay_buffer
-    gains, actions = buf.gains[: buf.pos, 0], buf.actions[: buf.pos, 0].astype(int)
-    positive = gains.max(axis=-1) > 0
-    n = int(positive.sum())
+    def run(share):
+        model = Rainbow("PointCloudPolicy", _env(n_envs=1), explore_greedy=share, aux_gain_coef=1.0, **ALL_EXPLORE)
+        model.learn(400)
+        buf = model.replay_buffer
+        gains, actions = buf.gains[: buf.pos, 0], buf.actions[: buf.pos, 0].astype(int)
+        assert not np.isnan(gains).any()  # the gain head's labels are still staged on every step
+        positive = gains.max(axis=-1) > 0
+        best = gains[np.arange(len(gains)), actions] >= gains.max(axis=-1)  # a most-gaining action taken
+        return model, int(positive.sum()), float(best[positive].mean())
+
+    model, n, best_half = run(0.5)
     assert n >= 100, n
     # Binomial(n, 0.5): outside 4.5 sd of n / 2 is a failure, not chance.
     assert abs(model._n_teacher - n / 2) <= 4.5 * np.sqrt(n / 4), (model._n_teacher, n)
-    # A teacher step takes a best action; a random one does so far less often than half the time.
-    best = gains[np.arange(len(gains)), actions] >= gains.max(axis=-1)
-    random_rate = 1 / 6 * 2  # generous: a uniform proposal over 6 actions, ties counted twice
-    assert best[positive].mean() >= 0.5 + 0.5 * random_rate - 0.1, best[positive].mean()
-    assert not np.isnan(gains).any()  # the gain head's labels are still staged on every step
+    # Half the steps take a best action for sure, the other half as often as random play does
+    # (measured with the switch off); 0.1 of slack for two samples of a few hundred steps.
+    _, _, best_random = run(0.0)
+    assert best_half >= 0.5 + 0.5 * best_random - 0.1, (best_half, best_random)
 
 
 def test_the_switch_off_asks_no_peek_labels_and_on_asks_six_a_step():
@@ -74,6 +78,12 @@ def test_the_switch_off_asks_no_peek_labels_and_on_asks_six_a_step():
     calls.clear()
     on = Rainbow("PointCloudPolicy", env, explore_greedy=0.5, **ALL_EXPLORE).learn(20)
     assert len(calls) == 20 * 6 + on._n_illegal  # six peeks a step for the teacher
+    calls.clear()
+    # Once ε reaches 0 (after learning_starts, at 1 % of the run) no step explores: no more peeks.
+    ended = Rainbow("PointCloudPolicy", env, explore_greedy=0.5, **{**ALL_EXPLORE, "learning_starts": 10,
+                                                                   "exploration_fraction": 0.01}).learn(40)
+    assert ended.exploration_rate == 0.0
+    assert len(calls) == 10 * 6 + ended._n_illegal
 
 
 def test_the_share_survives_save_and_load_and_training_goes_on(tmp_path):
