@@ -129,16 +129,23 @@ class C51Network(QNetwork):
 
     With ``aux_gain=True`` it also has a gain head on the same features: ``logits_and_gains``
     gives the logits and (B, A) predictions of log(1 + the reward each action would bring),
-    trained as an auxiliary loss (Rainbow's ``aux_gain_coef``); acting never reads it.
+    trained as an auxiliary loss (Rainbow's ``aux_gain_coef``); acting never reads it, unless
+    ``gain_split=True``: then the categorical head is the distribution of the return *after*
+    the first reward, and the Q that acting reads is the gain head's expm1 (that reward) plus
+    its expectation (Rainbow's ``aux_gain_split``).
     """
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
-                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, **kwargs) -> None:
+                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, gain_split: bool = False,
+                 **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.dueling = dueling
-        if not isinstance(aux_gain, bool):
-            raise ValueError(f"aux_gain must be True or False, got {aux_gain!r}")
-        self.aux_gain = aux_gain
+        for name, value in (("aux_gain", aux_gain), ("gain_split", gain_split)):
+            if not isinstance(value, bool):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
+        if gain_split and not aux_gain:
+            raise ValueError("gain_split=True reads the gain head: build it with aux_gain=True")
+        self.aux_gain, self.gain_split = aux_gain, gain_split
         check_number("n_atoms", n_atoms, 2, integer=True)
         check_number("v_min", v_min)
         check_number("v_max", v_max)
@@ -161,14 +168,22 @@ class C51Network(QNetwork):
         features = self.extract_features(obs, self.features_extractor)
         return self.q_net(features), self.gain_head(features)
 
+    def expected(self, logits: th.Tensor, gains: th.Tensor | None = None) -> th.Tensor:
+        """The expected Q (B, A) of logits (B, A, Z); with ``gain_split``, plus expm1 of the gain
+        head's (B, A) prediction ``gains`` (the first reward)."""
+        q = (logits.softmax(dim=-1) * self.support).sum(-1)  # (B, A)
+        return q + th.expm1(gains.to(q.dtype)) if self.gain_split else q
+
     def forward(self, obs: th.Tensor) -> th.Tensor:
-        probs = self.logits(obs).softmax(dim=-1)  # (B, A, Z)
-        return (probs * self.support).sum(-1)  # (B, A)
+        if self.gain_split:
+            return self.expected(*self.logits_and_gains(obs))
+        return self.expected(self.logits(obs))  # (B, A)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
-                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
-                "aux_gain": self.aux_gain}
+        params = {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
+                  "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
+                  "aux_gain": self.aux_gain}
+        return {**params, "gain_split": True} if self.gain_split else params
 
 
 class NeighbourPolicyMixin:
@@ -243,20 +258,25 @@ class C51Policy(NeighbourPolicyMixin, DQNPolicy):
     """Categorical (C51) dueling policy; support [v_min, v_max] (paper: 0, 415) with n_atoms atoms."""
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
-                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, **kwargs) -> None:
+                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, gain_split: bool = False,
+                 **kwargs) -> None:
         self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, v_min, v_max, spectral_norm
-        self.dueling, self.aux_gain = dueling, aux_gain
-        super().__init__(*args, **_defaults(kwargs, spectral_norm=spectral_norm, dueling=dueling, aux_gain=aux_gain))
+        self.dueling, self.aux_gain, self.gain_split = dueling, aux_gain, gain_split
+        super().__init__(*args, **_defaults(kwargs, spectral_norm=spectral_norm, dueling=dueling, aux_gain=aux_gain,
+                                            gain_split=gain_split))
 
     def make_q_net(self) -> C51Network:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
         return C51Network(**net_args, n_atoms=self.n_atoms, v_min=self.v_min, v_max=self.v_max,
-                          spectral_norm=self.spectral_norm, dueling=self.dueling, aux_gain=self.aux_gain).to(self.device)
+                          spectral_norm=self.spectral_norm, dueling=self.dueling, aux_gain=self.aux_gain,
+                          gain_split=self.gain_split).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
-                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
-                "aux_gain": self.aux_gain}
+        params = {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
+                  "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
+                  "aux_gain": self.aux_gain}
+        # Only when on, so that a model saved with it off holds the same data as before the switch.
+        return {**params, "gain_split": True} if self.gain_split else params
 
 
 class _GenericC51(C51Policy):

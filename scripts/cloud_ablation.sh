@@ -44,6 +44,8 @@ case "$variant" in
     # + the greedy teacher in exploration: half the exploratory steps take the peeked best action
     peek_term_raster_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${RASTER[@]}") ;;
     peek_term_grid_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${GRID[@]}") ;;  # ... on the raster alone
+    # + Q split into the gain head's first reward and the categorical head's return after it
+    peek_term_raster_split) params=("${PEEK[@]}" "${TERM[@]}" aux_gain_split:True); net=("${RASTER[@]}") ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 params+=("${net[@]}")

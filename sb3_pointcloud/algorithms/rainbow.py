@@ -14,7 +14,7 @@ cross-entropy a few per batch outweigh the rest: on the tiny test config the pol
 to turning in place (the figures: docs/results.md, "Rainbow and the side store"). The masks
 keep collisions out at run time, so nothing has to be learnt about them for the masked policy.
 
-Four switches reach past plain TD, all off by default:
+Five switches reach past plain TD, all off by default:
 
 - ``aux_gain_coef`` > 0 adds a gain head to the policy (``aux_gain=True``) and the loss
   ``aux_gain_coef * mean (head(s)_a - log(1 + g_a))^2`` over the labelled actions, from the
@@ -49,6 +49,14 @@ Four switches reach past plain TD, all off by default:
   The replay holds the teacher's early play within the agent's own episodes, with no separate
   demonstration store; TD learns from it off-policy. Needs ``aux_gain_labels="peek"``;
   simulator-only, training only. Logged as ``rollout/teacher_share``.
+- ``aux_gain_split=True`` (needs the gain head) splits Q into the first reward and the rest:
+  the policy's Q is ``expm1(gain head) + E[Z]``, where the categorical head Z now learns the
+  distribution of the return after the first reward, by TD on the target ``(R_n - r_t) +
+  gamma^n (expm1(g'(s_{t+n}, a*)) + Z'(s_{t+n}, a*))`` (r_t: the taken action's label, the
+  gain head's estimate where a row has none; g', Z': the target net's heads; a*: the argmax
+  of the split Q). The one-step part of every action's value then comes from the gain head,
+  which learns from labels of all six actions, and TD is left the part that needs the future.
+  The deployed policy still reads only its observation (the gain head is part of it).
 - Time limits as terminals: ``replay_buffer_kwargs={"handle_timeout_termination": False}``.
   Right when the time left is in the observation (``time_feature=True``), as Pardo et al.
   2018 show; without it, keep the default (bootstrap at a timeout).
@@ -113,7 +121,8 @@ class Rainbow(MaskedAlgorithm, DQN):
                  prioritized: bool = True, double_q: bool = True, policy_kwargs: dict | None = None,
                  aux_gain_coef: float = 0.0, aux_gain_labels: str = "peek", aux_gain_peek_fraction: float = 1.0,
                  aux_margin_coef: float = 0.0, aux_margin: float = 5.0, aux_margin_fade_score: float | None = None,
-                 aux_margin_fade_steps: int = 10_000, explore_greedy: float = 0.0, **kwargs) -> None:
+                 aux_margin_fade_steps: int = 10_000, explore_greedy: float = 0.0, aux_gain_split: bool = False,
+                 **kwargs) -> None:
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("optimizer_kwargs", {"eps": 1.5e-4})
         if isinstance(aux_gain_coef, bool) or not isinstance(aux_gain_coef, (int, float)) \
@@ -145,6 +154,14 @@ class Rainbow(MaskedAlgorithm, DQN):
         if aux_margin_coef > 0 and aux_gain_labels != "peek":
             raise ValueError(f"aux_margin_coef > 0 needs aux_gain_labels='peek' (the teacher's action is the argmax of "
                              f"the peeked gains), got aux_gain_labels={aux_gain_labels!r}")
+        if not isinstance(aux_gain_split, bool):
+            raise ValueError(f"aux_gain_split must be True or False, got {aux_gain_split!r}")
+        if aux_gain_split and not aux_gain_coef > 0:
+            raise ValueError("aux_gain_split=True splits Q into the gain head's first reward and the rest: it needs "
+                             f"the gain head (aux_gain_coef > 0), got aux_gain_coef={aux_gain_coef!r}")
+        if aux_gain_split and aux_margin_coef > 0:
+            raise ValueError("aux_gain_split=True with aux_margin_coef > 0 is not supported: the margin loss reads "
+                             "the categorical head's expectation alone")
         self.aux_gain_coef, self.aux_gain_labels = float(aux_gain_coef), aux_gain_labels
         self.aux_gain_peek_fraction = float(aux_gain_peek_fraction)
         self.aux_margin_coef, self.aux_margin = float(aux_margin_coef), float(aux_margin)
@@ -154,6 +171,8 @@ class Rainbow(MaskedAlgorithm, DQN):
         self.margin_fade_start: int | None = None  # the env step the fade began (saved with the model)
         if self.aux_gain_coef > 0:
             policy_kwargs["aux_gain"] = True
+        if aux_gain_split:
+            policy_kwargs["gain_split"] = True
         if self.aux_gain_coef > 0 or self.aux_margin_coef > 0:
             kwargs["replay_buffer_kwargs"] = {**(kwargs.get("replay_buffer_kwargs") or {}), "gain_labels": aux_gain_labels}
         super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
@@ -270,7 +289,10 @@ class Rainbow(MaskedAlgorithm, DQN):
             return self._per_sample_loss(data), {}
         # The target first: its training-mode forward of the online net steps spectral norm's
         # power iteration in place, which must come before the forward that backpropagates.
-        target_probs = self._target_probs(data)
+        split = self._gain_split
+        next_probs, rewards = self._target_parts(data)
+        target_probs = None if split else categorical_projection(next_probs, rewards, data.dones, data.discounts,
+                                                                 self.q_net.support)
         extras = {}
         if self.aux_gain_coef > 0:
             logits, pred = self.q_net.logits_and_gains(data.observations)  # (B, A, Z), (B, A)
@@ -278,6 +300,16 @@ class Rainbow(MaskedAlgorithm, DQN):
             target = th.log1p(data.gains.nan_to_num(0.0).clamp(min=0.0))
             aux = (((pred.float() - target) ** 2) * known).sum() / known.sum().clamp(min=1)
             extras["aux_gain_loss"] = self.aux_gain_coef * aux
+            if split:
+                # The categorical head learns the return after the first reward: take that reward
+                # out of the n-step return (its label; the gain head's own estimate where a row has
+                # none, as with aux_gain_peek_fraction < 1).
+                rows = th.arange(logits.shape[0], device=logits.device)
+                taken = data.actions.view(-1).long()
+                label = data.gains[rows, taken]
+                first = th.where(th.isnan(label), th.expm1(pred.detach().float()[rows, taken]), label)
+                target_probs = categorical_projection(next_probs, rewards - first.view_as(rewards), data.dones,
+                                                      data.discounts, self.q_net.support)
         else:
             logits = self.q_net.logits(data.observations)
         if margin_coef > 0:
@@ -309,17 +341,40 @@ class Rainbow(MaskedAlgorithm, DQN):
 
     def _target_probs(self, data) -> th.Tensor:
         """The projected target distribution (B, Z) of the taken actions."""
+        next_probs, rewards = self._target_parts(data)
+        return categorical_projection(next_probs, rewards, data.dones, data.discounts, self.q_net.support)
+
+    @property
+    def _gain_split(self) -> bool:
+        return bool(getattr(self.q_net, "gain_split", False))
+
+    def _target_parts(self, data) -> tuple[th.Tensor, th.Tensor]:
+        """The target net's distribution (B, Z) at the bootstrap state for the chosen next action,
+        and the n-step return (B, 1) it is shifted by. With ``gain_split`` the shift also holds
+        the discounted first reward of the bootstrap state (the target's gain head at the next
+        action), since the distribution there is of the return after it."""
         b = data.actions.shape[0]
         support = self.q_net.support
+        split = self._gain_split
         with th.no_grad(), self._shared_neighbours():
-            next_probs = self.q_net_target.logits(data.next_observations).float().softmax(-1)  # (B, A, Z)
+            if split:
+                next_logits, next_gains = self.q_net_target.logits_and_gains(data.next_observations)
+            else:
+                next_logits = self.q_net_target.logits(data.next_observations)
+            next_probs = next_logits.float().softmax(-1)  # (B, A, Z)
             if self.double_q:
                 next_q = self.q_net(data.next_observations)  # (B, A)
             else:
                 next_q = (next_probs * support).sum(-1)
+                if split:
+                    next_q = next_q + th.expm1(next_gains.float())
             next_a = self._legal_next(next_q, data).argmax(dim=1)  # (B,) expected Q masked, not logits
-            return categorical_projection(next_probs[th.arange(b, device=next_a.device), next_a], data.rewards,
-                                          data.dones, data.discounts, support)  # (B, Z)
+            rows = th.arange(b, device=next_a.device)
+            rewards = data.rewards
+            if split:
+                first = th.expm1(next_gains.float()[rows, next_a]).view_as(rewards)
+                rewards = rewards + (1 - data.dones) * data.discounts * first
+            return next_probs[rows, next_a], rewards
 
     @staticmethod
     def _cross_entropy(target_probs: th.Tensor, logits: th.Tensor, data) -> th.Tensor:
