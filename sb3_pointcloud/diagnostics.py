@@ -13,7 +13,11 @@ only; the agent never sees it, and peeking changes nothing (the step reuses the 
 - ``lost_per_step`` / ``offered_per_step``: the mean of (most gain - gain taken) and of the most
   gain on offer, in points per step;
 - ``q_gain_corr``: within a state, the Pearson correlation of the agent's expected Q-values with
-  the gains over the legal actions, averaged over states where both vary (models only).
+  the gains over the legal actions, averaged over states where both vary (models only);
+- ``head_best_share`` / ``head_gain_corr`` (models with a gain head only): the same two readings
+  of the gain head's predictions, in the states the agent's own play reached: the share of
+  states with some gain where the head's legal argmax gains the most, and its within-state
+  correlation with the gains.
 
     python scripts/early_play.py --agents logs/main_seeds/seed0.zip greedy --seed 1000 --episodes 20
 """
@@ -43,14 +47,25 @@ def model_q_values(model) -> Callable[[np.ndarray], np.ndarray] | None:
     return q_values
 
 
+def model_gain_predictions(model) -> Callable[[np.ndarray], np.ndarray] | None:
+    """``obs -> (A,)`` the gain head's predicted points of a model that has one, else None."""
+    if not getattr(model, "has_gain_head", False):
+        return None
+    return lambda obs: np.asarray(model.predict_gains(obs), dtype=np.float64).reshape(-1)
+
+
 def play_with_gains(agent, env, episodes: int, steps: int, seed: int = 0,
-                    q_values: Callable[[np.ndarray], np.ndarray] | None = None) -> dict[str, np.ndarray]:
+                    q_values: Callable[[np.ndarray], np.ndarray] | None = None,
+                    head_gains: Callable[[np.ndarray], np.ndarray] | None = None) -> dict[str, np.ndarray]:
     """Play ``episodes`` layouts (``reset(seed=seed + e)``) for ``steps`` steps, recording before
     each step the gain of every action (the env's ``peek``; NaN where illegal).
 
     :param q_values: ``obs -> (A,)`` the agent's values to record beside (:func:`model_q_values`)
+    :param head_gains: ``obs -> (A,)`` the gain head's predictions to record beside
+        (:func:`model_gain_predictions`)
     :return: ``gains`` (E, T, A) float, ``actions`` (E, T) int, ``rewards`` (E, T) float, ``q``
-        (E, T, A) float (NaN without ``q_values``); a step after the episode ended is -1 / NaN
+        and ``head`` (E, T, A) float (NaN without ``q_values`` / ``head_gains``); a step after the
+        episode ended is -1 / NaN
     """
     for name, value in (("episodes", episodes), ("steps", steps)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -59,6 +74,7 @@ def play_with_gains(agent, env, episodes: int, steps: int, seed: int = 0,
     peek = env.get_wrapper_attr("peek")
     gains = np.full((episodes, steps, n_actions), np.nan)
     q = np.full((episodes, steps, n_actions), np.nan)
+    head = np.full((episodes, steps, n_actions), np.nan)
     rewards = np.full((episodes, steps), np.nan)
     actions = np.full((episodes, steps), -1, dtype=np.int64)
     takes_masks = supports_masks(agent)
@@ -71,13 +87,15 @@ def play_with_gains(agent, env, episodes: int, steps: int, seed: int = 0,
             gains[e, t] = [peek(a) if legal[a] else np.nan for a in range(n_actions)]
             if q_values is not None:
                 q[e, t] = q_values(obs)
+            if head_gains is not None:
+                head[e, t] = head_gains(obs)
             kw = {"action_masks": legal} if takes_masks else {}
             action, _ = agent.predict(obs, deterministic=True, **kw)
             actions[e, t] = int(np.asarray(action).reshape(()))
             obs, rewards[e, t], terminated, truncated, _ = env.step(actions[e, t])
             if terminated or truncated:
                 break
-    return {"gains": gains, "actions": actions, "rewards": rewards, "q": q}
+    return {"gains": gains, "actions": actions, "rewards": rewards, "q": q, "head": head}
 
 
 def _within_state_corr(q: np.ndarray, g: np.ndarray) -> float:
@@ -103,7 +121,7 @@ def reading_stats(record: dict[str, np.ndarray], action_names: tuple[str, ...]) 
     some_gain = best > 0
     firsts = actions[:, 0][actions[:, 0] >= 0]
     corr = np.array([_within_state_corr(qi, gi) for qi, gi in zip(q[played], g)])
-    return {
+    out = {
         "steps": int(played.sum()),
         "first_action": {n: int((firsts == a).sum()) for a, n in enumerate(action_names)},
         "action_share": {n: float((acts == a).mean()) for a, n in enumerate(action_names)},
@@ -113,3 +131,11 @@ def reading_stats(record: dict[str, np.ndarray], action_names: tuple[str, ...]) 
         "q_gain_corr": float(np.nanmean(corr)) if np.isfinite(corr).any() else float("nan"),
         "q_gain_corr_states": int(np.isfinite(corr).sum()),
     }
+    head = record.get("head")
+    if head is not None and not np.isnan(head[played]).all():
+        h = np.where(np.isnan(g), -np.inf, head[played])  # the head's legal argmax
+        pick = g[np.arange(len(acts)), h.argmax(axis=1)]
+        out["head_best_share"] = float((pick[some_gain] >= best[some_gain]).mean()) if some_gain.any() else float("nan")
+        head_corr = np.array([_within_state_corr(hi, gi) for hi, gi in zip(head[played], g)])
+        out["head_gain_corr"] = float(np.nanmean(head_corr)) if np.isfinite(head_corr).any() else float("nan")
+    return out

@@ -14,7 +14,7 @@ import numpy as np
 import torch as th
 
 from sb3_pointcloud.cli import agent_env_kwargs
-from sb3_pointcloud.diagnostics import model_q_values, play_with_gains, reading_stats
+from sb3_pointcloud.diagnostics import model_gain_predictions, model_q_values, play_with_gains, reading_stats
 from sb3_pointcloud.evaluation import agent_labels, load_agent
 from sb3_pointcloud.experiment import make_env
 from sb3_pointcloud.io import atomic_write
@@ -42,18 +42,20 @@ def main() -> None:
         except ValueError as err:
             raise SystemExit(f"--agents {spec!r}: {err}") from None
         print(f"{label}: {args.episodes} layouts x {args.steps} steps", flush=True)
-        record = play_with_gains(agent, env, args.episodes, args.steps, args.seed, q_values=model_q_values(agent))
+        record = play_with_gains(agent, env, args.episodes, args.steps, args.seed, q_values=model_q_values(agent),
+                                 head_gains=model_gain_predictions(agent))
         rows[label] = {"spec": spec, **reading_stats(record, ACTION_NAMES)}
     print(f"first {args.steps} steps, layouts {args.seed}-{args.seed + args.episodes - 1}")
     print("| agent | picks a most-gaining action | points lost / on offer per step | Q-gain correlation "
-          "| most common first action | right's share |")
-    print("|---|---|---|---|---|---|")
+          "| most common first action | right's share | gain head: most-gaining / correlation |")
+    print("|---|---|---|---|---|---|---|")
     for label, r in rows.items():
         first = max(r["first_action"], key=r["first_action"].get)
         corr = "" if np.isnan(r["q_gain_corr"]) else f"{r['q_gain_corr']:.2f}"
+        head = f"{100 * r['head_best_share']:.1f} % / {r['head_gain_corr']:.2f}" if "head_best_share" in r else ""
         print(f"| {label} | {100 * r['best_share']:.1f} % | {r['lost_per_step']:.1f} / {r['offered_per_step']:.1f} "
               f"| {corr} | {first} ({r['first_action'][first]} of {args.episodes}) "
-              f"| {100 * r['action_share']['right']:.1f} % |")
+              f"| {100 * r['action_share']['right']:.1f} % | {head} |")
     if args.out:
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
         meta = {k: getattr(args, k) for k in ("env", "seed", "episodes", "steps", "horizon")}

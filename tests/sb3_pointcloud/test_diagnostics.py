@@ -34,8 +34,27 @@ def test_the_summary_of_a_hand_made_record():
     # -> -sqrt(3)/2; (1,1) -> 1; (1,0) constant gains and (0,2) no Q: left out
     assert r["q_gain_corr"] == pytest.approx((1 - np.sqrt(3) / 2 + 1) / 3)
     assert r["q_gain_corr_states"] == 3
+    assert "head_best_share" not in r  # no gain head recorded
     with pytest.raises(ValueError, match="action_names has 2 names for 3 actions"):
         reading_stats(record, ("a", "b"))
+
+
+def test_the_gain_heads_reading_of_a_hand_made_record():
+    record = {  # as above, with a gain head's predictions instead of Q
+        "gains": np.array([[[0, 5, nan], [2, 2, 1], [1, 0, 0]],
+                           [[0, 0, 0], [4, 1, 3], [nan, nan, nan]]], dtype=float),
+        "actions": np.array([[1, 0, 1], [2, 2, -1]]),
+        "q": np.full((2, 3, 3), nan),
+        "head": np.array([[[1, 2, 9], [0, 0, 5], [0, 3, 0]],
+                          [[1, 0, 0], [3, 1, 2], [nan, nan, nan]]], dtype=float),
+    }
+    r = reading_stats(record, ("a", "b", "c"))
+    # the head's legal argmax: (0,0) b (its 9 on c is illegal) gains 5, the most: hit; (0,1) c: miss;
+    # (0,2) b: miss; (1,1) a: hit; (1,0) gains nothing and is left out
+    assert r["head_best_share"] == pytest.approx(2 / 4)
+    # (0,0) [1,2] vs [0,5] -> 1; (0,1) [0,0,5] vs [2,2,1] -> -1; (0,2) [0,3,0] vs [1,0,0] -> -1/2;
+    # (1,1) [3,1,2] vs [4,1,3] -> 3 / sqrt(2 * 42/9)
+    assert r["head_gain_corr"] == pytest.approx((1 - 1 - 0.5 + 3 / np.sqrt(2 * 42 / 9)) / 4)
 
 
 def _env():
