@@ -3,26 +3,28 @@
 # scene, then played with the baselines' protocol (100 layouts x 100 steps, reset(seed=0..99),
 # plain play), into results/baselines_<SCENE>/rainbow_seed<S>/ so that scripts/scene_baselines.sh
 # lists it beside the baselines. Resumable: a killed run goes on from its checkpoint.
-#   THREADS=2 STEPS=80000 nohup nice bash scripts/scene_agent.sh MultiRoom 0 > logs/agent_MultiRoom.log 2>&1 &
+#   STEPS=40000 nohup nice bash scripts/scene_agent.sh MultiRoom 0 > logs/agent_MultiRoom.log 2>&1 &
 # One torch thread by default (THREADS=2 only when nothing else runs: see arch_study.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 SCENE=${1:?usage: scene_agent.sh SCENE [SEED] (SCENE: MultiRoom, Clutter, ...)}
 SEED=${2:-0}
-STEPS=${STEPS:-80000}
+STEPS=${STEPS:-40000}  # the shipped n_timesteps (zoo_configs/rainbow.yml)
 EPISODES=${EPISODES:-100}  # the protocol: 100 (fewer only for a smoke test)
 THREADS=${THREADS:-1}
 ENV_ID=SearchCoverage-$SCENE-v0
 run=logs/scene_agents/$SCENE/seed$SEED
 dir=$run/rainbow/${ENV_ID}_1
 out=results/baselines_$SCENE/rainbow_seed$SEED
+# The training's CPU time (user + system, one line per process: a resumed run adds one), kept
+# beside the run: the evaluation below rewrites its output folder, where it is copied after.
+cpu=$run/cpu.txt
 if [ ! -f "$dir/$ENV_ID.zip" ]; then
     resume=()
     [ -f "$dir/checkpoint/model.zip" ] && resume=(-i "$dir/checkpoint/model.zip")
-    # The training's CPU time (user + system, one line per process: a resumed run adds one).
-    mkdir -p "$out"
-    OMP_NUM_THREADS=$THREADS /usr/bin/time -a -o "$out/cpu.txt" -f '%U %S %e' \
+    mkdir -p "$run"
+    OMP_NUM_THREADS=$THREADS /usr/bin/time -a -o "$cpu" -f '%U %S %e' \
         $PY -m sb3_pointcloud train --algo rainbow --env "$ENV_ID" -n "$STEPS" -f "$run" \
         --eval-freq 10000 --eval-episodes 10 --seed "$SEED" --num-threads "$THREADS" "${resume[@]}"
 fi
@@ -30,4 +32,6 @@ label=logs/scene_agents/${SCENE}_rainbow_seed$SEED.zip  # a short, distinct agen
 cp "$dir/$ENV_ID.zip" "$label"
 OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud evaluate --agents "$label" --env "$ENV_ID" \
     --episodes "$EPISODES" --steps 100 --seed 0 --out "$out" --no-progress --overwrite
+[ -f "$cpu" ] && cp "$cpu" "$out/cpu.txt"
+cp "$dir/evaluations_cpu.json" "$out/" 2>/dev/null || true  # the CPU seconds at each training evaluation
 $PY scripts/scene_table.py "results/baselines_$SCENE"
