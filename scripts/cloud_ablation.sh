@@ -51,12 +51,15 @@ esac
 params+=("${net[@]}")
 run=logs/cloud_ablation/$variant/seed$seed
 out=results/cloud_ablation/$variant/seed$seed
-zip=$run/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip
+# The zoo writes each process's run to a new folder (_1, then _2 for a resumed one ...): the
+# newest file of a name across them is the latest checkpoint, or the final model.
+latest() { ls -v "$run"/rainbow/SearchCoverage-v0_*/"$1" 2>/dev/null | tail -n 1; }
+zip=$(latest SearchCoverage-v0.zip || true)
 mkdir -p "$out"
-if [ ! -f "$zip" ]; then
+if [ -z "$zip" ]; then
     resume=()
-    ckpt=$run/rainbow/SearchCoverage-v0_1/checkpoint/model.zip
-    [ -f "$ckpt" ] && resume=(-i "$ckpt")
+    ckpt=$(latest checkpoint/model.zip || true)
+    [ -n "$ckpt" ] && resume=(-i "$ckpt")
     extra=()
     [ ${#params[@]} -gt 0 ] && extra=(-params "${params[@]}")
     # The CPU model and the load at the start beside the CPU time (one line per process, as
@@ -67,8 +70,9 @@ if [ ! -f "$zip" ]; then
     OMP_NUM_THREADS=1 /usr/bin/time -a -o "$out/cpu.txt" -f '%U %S %e' \
         $PY -m sb3_pointcloud train --algo rainbow --env SearchCoverage-v0 -n "$STEPS" -f "$run" \
         --eval-freq 5000 --eval-episodes 5 --seed "$seed" --num-threads 1 "${resume[@]}" "${extra[@]}"
+    zip=$(latest SearchCoverage-v0.zip)
 fi
-cp "$run/rainbow/SearchCoverage-v0_1/evaluations_cpu.json" "$out/" 2>/dev/null || true
+cp "$(dirname "$zip")/evaluations_cpu.json" "$out/" 2>/dev/null || true
 if [ ! -f "$out/eval/summary.json" ]; then
     cp "$zip" "$run.zip"  # a short, distinct agent label
     OMP_NUM_THREADS=1 $PY -m sb3_pointcloud evaluate --agents "$run.zip" --seed 1000 --episodes 30 --steps 100 \

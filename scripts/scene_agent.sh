@@ -15,21 +15,27 @@ EPISODES=${EPISODES:-100}  # the protocol: 100 (fewer only for a smoke test)
 THREADS=${THREADS:-1}
 ENV_ID=SearchCoverage-$SCENE-v0
 run=logs/scene_agents/$SCENE/seed$SEED
-dir=$run/rainbow/${ENV_ID}_1
+# The zoo writes each process's run to a new folder (_1, then _2 for a resumed one ...): the
+# newest file of a name across them is the latest checkpoint, or the final model.
+latest() { ls -v "$run/rainbow/${ENV_ID}_"*/"$1" 2>/dev/null | tail -n 1; }
 out=results/baselines_$SCENE/rainbow_seed$SEED
 # The training's CPU time (user + system, one line per process: a resumed run adds one), kept
 # beside the run: the evaluation below rewrites its output folder, where it is copied after.
 cpu=$run/cpu.txt
-if [ ! -f "$dir/$ENV_ID.zip" ]; then
+zip=$(latest "$ENV_ID.zip" || true)
+if [ -z "$zip" ]; then
     resume=()
-    [ -f "$dir/checkpoint/model.zip" ] && resume=(-i "$dir/checkpoint/model.zip")
+    ckpt=$(latest checkpoint/model.zip || true)
+    [ -n "$ckpt" ] && resume=(-i "$ckpt")
     mkdir -p "$run"
     OMP_NUM_THREADS=$THREADS /usr/bin/time -a -o "$cpu" -f '%U %S %e' \
         $PY -m sb3_pointcloud train --algo rainbow --env "$ENV_ID" -n "$STEPS" -f "$run" \
         --eval-freq 10000 --eval-episodes 10 --seed "$SEED" --num-threads "$THREADS" "${resume[@]}"
+    zip=$(latest "$ENV_ID.zip")
 fi
+dir=$(dirname "$zip")
 label=logs/scene_agents/${SCENE}_rainbow_seed$SEED.zip  # a short, distinct agent label
-cp "$dir/$ENV_ID.zip" "$label"
+cp "$zip" "$label"
 OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud evaluate --agents "$label" --env "$ENV_ID" \
     --episodes "$EPISODES" --steps 100 --seed 0 --out "$out" --no-progress --overwrite
 [ -f "$cpu" ] && cp "$cpu" "$out/cpu.txt"
