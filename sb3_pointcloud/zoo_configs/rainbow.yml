@@ -11,7 +11,9 @@ SearchCoverage-v0: &cpu
   # aux_gain_coef 0, 327.6 / 257.2 over 3), in 38-42 CPU-minutes a seed with 5 runs on a 2-core
   # VM; 24.5 with 3 runs, 22.9 alone, since the env keeps each pose's scan for the layout (results.md,
   # "Reading the cloud", "The raster branch", "The raster alone" and "The greedy teacher").
-  # explore_greedy (the greedy teacher in exploration) stays 0: level with this over 5 seeds.
+  # explore_greedy (the greedy teacher in exploration) stays 0: level with this over 5 seeds;
+  # aux_gain_split (Q = the gain head's first reward + the rest) stays off: level in area and
+  # 6 points behind at step 100 over 3 seeds (results.md, "The split Q").
   n_timesteps: !!float 4e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
@@ -59,6 +61,8 @@ SearchCoverage-v0: &cpu
 
 SearchCoverage-Clutter-v0: *cpu
 
+# MultiRoom, 3 seeds at 40k steps: 511.4 / area 355.5 on the protocol, level with frontier
+# (523.7 / 354.4), behind lookahead-2's area (377.8): results.md, "The baselines on the other scenes".
 SearchCoverage-MultiRoom-v0:
   <<: *cpu
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
