@@ -45,7 +45,8 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "ter
                "peek_term_grid": "peek_term + the raster alone (point_net=False: no point network)",
                "peek_term_raster_eg50": "the raster default + half the exploratory steps take the peeked best action",
                "peek_term_grid_eg50": "the raster alone (peek_term_grid) + half the exploratory steps take the peeked best action",
-               "peek_term_raster_split": "the raster default + Q split into the gain head's first reward and the categorical head's rest (aux_gain_split)",
+               "peek_term_raster_split": "the raster default + Q split into the gain head's first reward and "
+                                         "the categorical head's rest (aux_gain_split)",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
 DEFAULT = "peek_term_raster"  # the shipped config since 1166daa
 
