@@ -285,35 +285,35 @@ class Rainbow(MaskedAlgorithm, DQN):
 
     def _losses(self, data) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         margin_coef = self.margin_weight
-        if (self.aux_gain_coef <= 0 and margin_coef <= 0) or data.gains is None:
+        split = self._gain_split
+        if not split and ((self.aux_gain_coef <= 0 and margin_coef <= 0) or data.gains is None):
             return self._per_sample_loss(data), {}
         # The target first: its training-mode forward of the online net steps spectral norm's
         # power iteration in place, which must come before the forward that backpropagates.
-        split = self._gain_split
         next_probs, rewards = self._target_parts(data)
-        target_probs = None if split else categorical_projection(next_probs, rewards, data.dones, data.discounts,
-                                                                 self.q_net.support)
         extras = {}
-        if self.aux_gain_coef > 0:
+        if self.aux_gain_coef > 0 or split:
             logits, pred = self.q_net.logits_and_gains(data.observations)  # (B, A, Z), (B, A)
+        else:
+            logits = self.q_net.logits(data.observations)
+        if self.aux_gain_coef > 0 and data.gains is not None:
             known = ~th.isnan(data.gains)
             target = th.log1p(data.gains.nan_to_num(0.0).clamp(min=0.0))
             aux = (((pred.float() - target) ** 2) * known).sum() / known.sum().clamp(min=1)
             extras["aux_gain_loss"] = self.aux_gain_coef * aux
-            if split:
-                # The categorical head learns the return after the first reward: take that reward
-                # out of the n-step return (its label; the gain head's own estimate where a row has
-                # none, as with aux_gain_peek_fraction < 1).
-                rows = th.arange(logits.shape[0], device=logits.device)
-                taken = data.actions.view(-1).long()
-                label = data.gains[rows, taken]
-                first = th.where(th.isnan(label), th.expm1(pred.detach().float()[rows, taken]), label)
-                target_probs = categorical_projection(next_probs, rewards - first.view_as(rewards), data.dones,
-                                                      data.discounts, self.q_net.support)
-        else:
-            logits = self.q_net.logits(data.observations)
+        if split:
+            # The categorical head learns the return after the first reward: take that reward out
+            # of the n-step return (its label; the gain head's own estimate where a row has none,
+            # as with aux_gain_peek_fraction < 1).
+            rows = th.arange(logits.shape[0], device=logits.device)
+            taken = data.actions.view(-1).long()
+            estimate = th.expm1(pred.detach().float()[rows, taken])
+            first = estimate if data.gains is None else th.where(th.isnan(data.gains[rows, taken]), estimate,
+                                                                  data.gains[rows, taken])
+            rewards = rewards - first.view_as(rewards)
         if margin_coef > 0:
             extras["aux_margin_loss"] = margin_coef * self._margin_loss(logits, data.gains)
+        target_probs = categorical_projection(next_probs, rewards, data.dones, data.discounts, self.q_net.support)
         return self._cross_entropy(target_probs, logits, data), extras
 
     def _margin_loss(self, logits: th.Tensor, gains: th.Tensor) -> th.Tensor:
