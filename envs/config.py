@@ -174,15 +174,18 @@ class MemoryConfig:
     trail_points: int = 64  # at most this many trail rows, the most recent visits kept
     time_feature: bool = False  # the agent row carries the fraction of the episode left
     time_horizon: int | None = None  # episode length for time_left; None: max_episode_steps
+    frontier: bool = False  # unobserved cells next to observed floor become points of class "frontier"
+    frontier_points: int = 64  # at most this many frontier rows, those nearest the agent kept
 
     def __post_init__(self) -> None:
-        for name in ("trail", "time_feature"):
+        for name in ("trail", "time_feature", "frontier"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if not isinstance(self.trail_decay, (int, float)) or isinstance(self.trail_decay, bool) \
                 or not 0.0 < self.trail_decay <= 1.0:
             raise ValueError(f"trail_decay must lie in (0, 1], got {self.trail_decay!r}")
         _int_at_least("trail_points", self.trail_points, 1)
+        _int_at_least("frontier_points", self.frontier_points, 1)
         if self.time_horizon is not None:
             _int_at_least("time_horizon", self.time_horizon, 1)
 

@@ -10,17 +10,20 @@ is the geometry of one action (legality is the env's business).
 **Observations** are ``(1 + max_points, C)`` float32 rows. :class:`ObsLayout` names the
 channels, which grow with the env's memory options::
 
-    x y z cos sin [time_left] [visits] is_agent is_wall is_floor is_target is_obstacle [is_trail] valid
+    x y z cos sin [time_left] [visits] is_agent is_wall is_floor is_target is_obstacle [is_trail] [is_frontier] valid
 
 - ``x y z``: the normalised position (:func:`to_normalised`); ``cos sin``: the heading, on
   the agent row only; ``time_left`` (``time_feature=True``): the fraction of the episode
   left, on the agent row only; ``visits`` (``trail=True``): on trail rows, the recency of
   the cell's last visit (1 = now, decaying per step);
-- one one-hot class per valid row (:data:`CLASSES`, ``trail`` only with ``trail=True``);
+- one one-hot class per valid row (:data:`CLASSES`, ``trail`` only with ``trail=True``,
+  ``frontier`` only with ``frontier=True``: unobserved cells that border observed floor);
 - ``valid``, always the last channel: 1 for the agent row and the points, 0 for padding.
 
-Each option set gives a distinct channel count, so :meth:`ObsLayout.from_n_channels` recovers
-the layout from an observation space alone.
+The env's observation space carries its layout (:class:`search_coverage_envs.spaces.PointCloudBox`)
+and :meth:`ObsLayout.of_space` reads it. Without it (a model saved before the frontier option,
+whose space is a plain ``Box``) the channel count names the layout: the option sets without the
+frontier each have their own count (:meth:`ObsLayout.from_n_channels`).
 """
 
 from __future__ import annotations
@@ -79,9 +82,9 @@ def heading_vector(heading: int) -> tuple[float, float]:
 
 
 # Point classes (the map's class ids; the agent row is not a map class).
-WALL, FLOOR, TARGET, OBSTACLE, TRAIL = range(5)
-CLASSES = ("wall", "floor", "target", "obstacle", "trail")
-N_MAP_CLASSES = 4  # the voxel map's classes; the trail is the episode's own
+WALL, FLOOR, TARGET, OBSTACLE, TRAIL, FRONTIER = range(6)
+CLASSES = ("wall", "floor", "target", "obstacle", "trail", "frontier")
+N_MAP_CLASSES = 4  # the voxel map's classes; the trail and the frontier are the episode's own
 
 
 def scale(grid_shape: tuple[int, int]) -> float:
@@ -108,10 +111,12 @@ class ObsLayout:
     :param trail: the episode's visited cells are points of class ``trail`` with a ``visits``
         (recency) feature
     :param time_feature: the agent row carries ``time_left``
+    :param frontier: unobserved cells that border observed floor are points of class ``frontier``
     """
 
     trail: bool = False
     time_feature: bool = False
+    frontier: bool = False
 
     @cached_property
     def channels(self) -> tuple[str, ...]:
@@ -127,7 +132,20 @@ class ObsLayout:
     @cached_property
     def classes(self) -> tuple[str, ...]:
         """The point classes, in one-hot order (the agent row's ``is_agent`` comes first)."""
-        return CLASSES if self.trail else CLASSES[:N_MAP_CLASSES]
+        return tuple(CLASSES[c] for c in self.class_ids)
+
+    @cached_property
+    def class_ids(self) -> tuple[int, ...]:
+        """The class ids (WALL, FLOOR, ...) of the one-hot columns, in order."""
+        return (*range(N_MAP_CLASSES), *((TRAIL,) if self.trail else ()), *((FRONTIER,) if self.frontier else ()))
+
+    @cached_property
+    def class_columns(self) -> np.ndarray:
+        """Class id -> its one-hot channel (-1 for a class this layout lacks), for fancy indexing."""
+        cols = np.full(len(CLASSES), -1, dtype=np.int64)
+        start = self.index("is_agent") + 1
+        cols[list(self.class_ids)] = start + np.arange(len(self.class_ids))
+        return cols
 
     @property
     def n_channels(self) -> int:
@@ -159,10 +177,11 @@ class ObsLayout:
         return slice(start, start + 1 + len(self.classes))
 
     def class_channel(self, cls: int) -> int:
-        """The one-hot channel of map class ``cls`` (WALL, FLOOR, TARGET, OBSTACLE, TRAIL)."""
-        if not 0 <= cls < len(self.classes):
-            raise ValueError(f"class must be in [0, {len(self.classes)}) {self.classes}, got {cls}")
-        return self.index("is_agent") + 1 + cls
+        """The one-hot channel of class ``cls`` (WALL, FLOOR, TARGET, OBSTACLE, TRAIL, FRONTIER)."""
+        if cls not in self.class_ids:
+            names = {c: CLASSES[c] for c in self.class_ids}
+            raise ValueError(f"class must be one of this layout's {names}, got {cls!r}")
+        return int(self.class_columns[cls])
 
     @property
     def agent_scalars(self) -> tuple[int, ...]:
@@ -179,12 +198,14 @@ class ObsLayout:
 
     @classmethod
     def from_n_channels(cls, n_channels: int) -> ObsLayout:
-        """The layout that has ``n_channels`` channels (each option set has its own count)."""
-        for layout in ALL_LAYOUTS:
+        """The layout without the frontier that has ``n_channels`` channels (each of those option
+        sets has its own count; a frontier layout is known only from its space, :meth:`of_space`)."""
+        for layout in COUNTED_LAYOUTS:
             if layout.n_channels == n_channels:
                 return layout
-        counts = {(lay.trail, lay.time_feature): lay.n_channels for lay in ALL_LAYOUTS}
-        raise ValueError(f"no observation layout has {n_channels} channels; (trail, time_feature) -> channels: {counts}")
+        counts = {(lay.trail, lay.time_feature): lay.n_channels for lay in COUNTED_LAYOUTS}
+        raise ValueError(f"no observation layout has {n_channels} channels; (trail, time_feature) -> channels: {counts} "
+                         "(a frontier observation names its layout in its space, a PointCloudBox)")
 
     @classmethod
     def from_shape(cls, shape: tuple[int, ...]) -> ObsLayout:
@@ -193,6 +214,18 @@ class ObsLayout:
             raise ValueError(f"point-cloud observations are (N, C), got shape {tuple(shape)}")
         return cls.from_n_channels(int(shape[1]))
 
+    @classmethod
+    def of_space(cls, space) -> ObsLayout:
+        """The layout of an observation space: the one it carries (the env's
+        :class:`search_coverage_envs.spaces.PointCloudBox`), else the one its shape names."""
+        layout = getattr(space, "layout", None)
+        if isinstance(layout, ObsLayout):
+            if len(space.shape) != 2 or space.shape[1] != layout.n_channels:
+                raise ValueError(f"the space's shape {tuple(space.shape)} does not have its layout's "
+                                 f"{layout.n_channels} channels {layout.channels}")
+            return layout
+        return cls.from_shape(tuple(space.shape))
+
     def world_points(self, obs: np.ndarray, grid_shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
         """The valid point rows of one observation (agent row excluded): world xyz (n, 3) and
         class ids (n,)."""
@@ -200,9 +233,11 @@ class ObsLayout:
         valid = obs[:, self.valid] > 0.5
         valid[0] = False
         oh = self.onehot
-        cls = obs[valid, oh.start + 1 : oh.stop].argmax(1)
+        cls = np.asarray(self.class_ids, dtype=np.int64)[obs[valid, oh.start + 1 : oh.stop].argmax(1)]
         return to_world(obs[valid, self.xyz], grid_shape), cls
 
 
-ALL_LAYOUTS = tuple(ObsLayout(trail=t, time_feature=f) for t in (False, True) for f in (False, True))
+ALL_LAYOUTS = tuple(ObsLayout(trail=t, time_feature=f, frontier=b) for b in (False, True) for t in (False, True)
+                    for f in (False, True))
+COUNTED_LAYOUTS = tuple(lay for lay in ALL_LAYOUTS if not lay.frontier)  # told apart by their channel count
 BASE = ObsLayout()

@@ -25,6 +25,7 @@ from .config import (
 from .contract import (
     ACTION_MASK_KEY,
     ACTION_NAMES,
+    FRONTIER,
     N_ACTIONS,
     TRAIL,
     ObsLayout,
@@ -35,6 +36,7 @@ from .contract import (
 )
 from .scene import Layout, check_capacity, layout_from_options, occupancy, sample_layout, static_scene
 from .sensor import DepthCamera
+from .spaces import PointCloudBox
 from .view import ViewModel
 from .voxel_map import VoxelMap, background_keys_of_cells, fps_order
 
@@ -66,7 +68,8 @@ class SearchCoverageEnv(gym.Env):
     actions are legal now; ``peek(a)`` says what reward ``a`` would give now.
 
     ## Observation Space
-    ``Box(-1, 1, (1 + max_points, C), float32)``, the layout of :class:`search_coverage_envs.contract.ObsLayout`.
+    ``Box(-1, 1, (1 + max_points, C), float32)``, the layout of :class:`search_coverage_envs.contract.ObsLayout`
+    (a :class:`search_coverage_envs.spaces.PointCloudBox`, which carries that layout).
     The paper's observation has C = 11 channels:
     ``x, y, z, cos, sin, is_agent, is_wall, is_floor, is_target, is_obstacle, valid``.
 
@@ -88,6 +91,12 @@ class SearchCoverageEnv(gym.Env):
       the rest with its own drop order (walls, then clutter, floor, targets, newest first).
     - ``time_feature=True``: the agent row's ``time_left`` is ``1 - t / T`` (Pardo et al. 2018),
       T = ``time_horizon``, else the env's own ``max_episode_steps``.
+    - ``frontier=True``: the edge of what the agent has seen, from its own map only (never the
+      scene). On the map's background voxel columns (0.88 cells), a column is *known* once any
+      point (wall, floor, target, clutter) has fallen in it; the unknown columns next to (4-
+      neighbours of) a column of observed floor become points of class ``frontier`` at floor
+      level, their column's centre, channel ``is_frontier``. The ``frontier_points`` nearest the
+      agent are kept, in rows reserved as the trail's are.
 
     ## Rewards
     ``r_t = target_weight * (|T_{t+1}| - |T_t|) + floor_weight * (|F_{t+1}| - |F_t|)``: new
@@ -163,6 +172,8 @@ class SearchCoverageEnv(gym.Env):
         trail_points: int = MemoryConfig.trail_points,
         time_feature: bool = MemoryConfig.time_feature,
         time_horizon: int | None = MemoryConfig.time_horizon,
+        frontier: bool = MemoryConfig.frontier,
+        frontier_points: int = MemoryConfig.frontier_points,
         render_mode: str | None = None,
     ) -> None:
         if n_obstacles is None:
@@ -188,7 +199,8 @@ class SearchCoverageEnv(gym.Env):
             map=MapConfig(background_voxel=background_voxel, target_voxel=target_voxel, max_points=max_points),
             reward=RewardConfig(collision_reward=collision_reward),
             memory=MemoryConfig(trail=trail, trail_decay=trail_decay, trail_points=trail_points,
-                                time_feature=time_feature, time_horizon=time_horizon),
+                                time_feature=time_feature, time_horizon=time_horizon, frontier=frontier,
+                                frontier_points=frontier_points),
             max_episode_steps=max_episode_steps,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -215,19 +227,20 @@ class SearchCoverageEnv(gym.Env):
         self.map = VoxelMap((nx, ny, z_top), cfg.map)
         floor_cells = np.argwhere(~self.static.walls)
         n_floor = len(background_keys_of_cells(self.map, floor_cells, FLOOR))
-        reserved = trail_points if trail else 0
-        if max_points - reserved < n_floor:
+        mem = cfg.memory
+        reserves = {name: n for name, n, on in (("trail", mem.trail_points, mem.trail),
+                                                 ("frontier", mem.frontier_points, mem.frontier)) if on}
+        if max_points - sum(reserves.values()) < n_floor:
             raise ValueError(
                 f"max_points={max_points} is too small for scene {scene!r}: its floor alone has {n_floor} "
-                f"voxels of {background_voxel} cells" + (f", and the trail reserves {reserved} rows" if reserved else "")
+                f"voxels of {background_voxel} cells"
+                + "".join(f", and the {name} reserves {n} rows" for name, n in reserves.items())
             )
-        self.layout_spec = ObsLayout(trail=trail, time_feature=time_feature)
+        self.layout_spec = ObsLayout(trail=mem.trail, time_feature=mem.time_feature, frontier=mem.frontier)
         self.camera = DepthCamera(cfg.sensor)
         self.view = ViewModel(self.camera, self.static, cfg.scene, self.map)
         self.action_space = spaces.Discrete(N_ACTIONS)
-        self.observation_space = spaces.Box(
-            -1.0, 1.0, shape=(1 + max_points, self.layout_spec.n_channels), dtype=np.float32
-        )
+        self.observation_space = PointCloudBox(self.layout_spec, 1 + max_points)
         self._layout: Layout | None = None
         self._blocked = self.static.walls
         self._pose = (1, 1, 0)
@@ -235,7 +248,7 @@ class SearchCoverageEnv(gym.Env):
         self._done = True
         self._scan_seed = 0
         self._first_target_step = -1
-        self._last_export: tuple[np.ndarray, np.ndarray, int] | None = None
+        self._last_export: tuple | None = None  # see _export
         self._peek_memo: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._visits: dict[tuple[int, int], int] = {}  # cell -> step of its last visit (trail)
         self.trajectory: list[tuple[int, int, int]] = []
@@ -428,12 +441,41 @@ class SearchCoverageEnv(gym.Env):
         pts = np.concatenate([cells + 0.5, np.zeros((len(cells), 1))], axis=1)
         return pts, mem.trail_decay**age
 
+    def _frontier_rows(self) -> np.ndarray:
+        """The unknown background voxel columns next to observed floor, nearest the agent first
+        (at most ``frontier_points``): floor-level points (n, 3) in world cells at the columns'
+        centres. Read from the map alone (what the agent has seen)."""
+        mem = self.config.memory
+        if not mem.frontier:
+            return np.zeros((0, 3))
+        m = self.map
+        size, dims = m.cfg.background_voxel, m.bg_dims[:2]
+        keys = m.order
+        col = np.minimum(np.floor(np.maximum(m.rep[keys, :2], 0.0) / size).astype(np.int64), dims - 1)
+        known = np.zeros(dims, dtype=bool)
+        known[col[:, 0], col[:, 1]] = True
+        floor = np.zeros(dims, dtype=bool)
+        is_floor = m.key_class(keys) == FLOOR
+        floor[col[is_floor, 0], col[is_floor, 1]] = True
+        near = np.zeros(dims, dtype=bool)
+        near[1:] |= floor[:-1]
+        near[:-1] |= floor[1:]
+        near[:, 1:] |= floor[:, :-1]
+        near[:, :-1] |= floor[:, 1:]
+        xy = (np.argwhere(near & ~known) + 0.5) * size
+        if len(xy) > mem.frontier_points:
+            agent = np.array(self._pose[:2], dtype=np.float64) + 0.5
+            xy = xy[np.argsort(((xy - agent) ** 2).sum(1), kind="stable")[: mem.frontier_points]]
+        return np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
+
     def _export(self):
         if self._last_export is None:
             trail_pts, recency = self._trail_rows()
-            # The trail's rows are reserved first: the map keeps its own drop order in the rest.
-            pts, cls, dropped = self.map.export(self.config.map.max_points - len(trail_pts))
-            self._last_export = (pts, cls, dropped, trail_pts, recency)
+            front = self._frontier_rows()
+            # The trail's and the frontier's rows are reserved first: the map keeps its own drop
+            # order in the rest.
+            pts, cls, dropped = self.map.export(self.config.map.max_points - len(trail_pts) - len(front))
+            self._last_export = (pts, cls, dropped, trail_pts, recency, front)
         return self._last_export
 
     def _time_left(self) -> float:
@@ -443,13 +485,15 @@ class SearchCoverageEnv(gym.Env):
 
     def _observation(self) -> np.ndarray:
         lay = self.layout_spec
-        pts, cls, _, trail_pts, recency = self._export()
-        n_map, n = len(pts), len(pts) + len(trail_pts)
+        pts, cls, _, trail_pts, recency, front = self._export()
+        n_map, n_trail = len(pts), len(trail_pts)
+        n = n_map + n_trail + len(front)
         obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         xyz = np.empty((n + 1, 3), dtype=np.float32)
         xyz[0] = self._agent_xyz()
         xyz[1 : n_map + 1] = to_normalised(pts, self.grid_shape)
-        xyz[n_map + 1 :] = to_normalised(trail_pts, self.grid_shape)
+        xyz[n_map + 1 : n_map + n_trail + 1] = to_normalised(trail_pts, self.grid_shape)
+        xyz[n_map + n_trail + 1 :] = to_normalised(front, self.grid_shape)
         # A noisy ray (depth_noise) can land past a wall or below the floor: the observation keeps
         # such points on the Box's boundary, so what the agent acts on is what the replay stores.
         np.clip(xyz, -1.0, 1.0, out=xyz)
@@ -459,23 +503,24 @@ class SearchCoverageEnv(gym.Env):
         obs[0, lay.index("is_agent")] = 1.0
         if lay.time_feature:
             obs[0, lay.index("time_left")] = self._time_left()
-        rows = order[1:] - 1  # source row of each point, map rows first, then the trail's
-        all_cls = np.concatenate([cls, np.full(len(trail_pts), TRAIL)]).astype(np.int64)
-        obs[1 + np.arange(n), lay.index("is_agent") + 1 + all_cls[rows]] = 1.0
+        rows = order[1:] - 1  # source row of each point: map rows first, then the trail's, the frontier's
+        all_cls = np.concatenate([cls, np.full(n_trail, TRAIL), np.full(len(front), FRONTIER)]).astype(np.int64)
+        obs[1 + np.arange(n), lay.class_columns[all_cls[rows]]] = 1.0
         if lay.trail:
-            obs[1 + np.arange(n), lay.index("visits")] = np.concatenate([np.zeros(n_map), recency])[rows]
+            obs[1 + np.arange(n), lay.index("visits")] = np.concatenate([np.zeros(n_map), recency,
+                                                                         np.zeros(len(front))])[rows]
         obs[: n + 1, lay.valid] = 1.0
         return obs
 
     def _info(self, collided: bool) -> dict[str, Any]:
-        pts, _, dropped, trail_pts, _ = self._export()
+        pts, _, dropped, trail_pts, _, front = self._export()
         c = self.map.counts
         return {
             "targets_found": int(c[TARGET]),
             "floor_found": int(c[FLOOR]),
             "walls_found": int(c[WALL]),
             "obstacles_found": int(c[OBSTACLE]),
-            "n_points": len(pts) + len(trail_pts),
+            "n_points": len(pts) + len(trail_pts) + len(front),
             "dropped_points": int(dropped),
             "collided": bool(collided),
             "pose": tuple(int(v) for v in self._pose),

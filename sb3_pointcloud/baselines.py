@@ -133,7 +133,7 @@ class _Navigator(Baseline):
 
     def _world(self, obs):
         """World xyz (n, 3) and class ids (n,) of the observation's points."""
-        return ObsLayout.from_shape(obs.shape).world_points(obs, _attr(self.env, "grid_shape"))
+        return ObsLayout.of_space(self.env.observation_space).world_points(obs, _attr(self.env, "grid_shape"))
 
     def _learn(self, obs) -> tuple[int, int]:
         pose = _attr(self.env, "pose")

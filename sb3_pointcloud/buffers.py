@@ -72,7 +72,7 @@ class ObsCodec:
     def __init__(self, observation_space: spaces.Box) -> None:
         shape = observation_space.shape
         try:
-            self.layout = ObsLayout.from_shape(shape)
+            self.layout = ObsLayout.of_space(observation_space)
         except ValueError as err:
             raise ValueError(
                 f"compress=True needs the SearchCoverage layout (N, C) of search_coverage_envs.contract, got observation shape "
@@ -137,7 +137,7 @@ def is_point_cloud_space(space: spaces.Space) -> bool:
     if not isinstance(space, spaces.Box) or space.dtype != np.float32 or len(space.shape) != 2:
         return False
     try:
-        ObsLayout.from_shape(space.shape)
+        ObsLayout.of_space(space)
     except ValueError:
         return False
     return bool(np.all(space.low == -1.0) and np.all(space.high == 1.0))

@@ -137,7 +137,7 @@ def cmd_record_episode(args) -> int:
     with staged_folder(args.out) as stage:
         plot_episode(frames, os.path.join(stage, "trajectory.png"))
         write_gif(images, os.path.join(stage, "episode.gif"))
-        n = write_ply(frames[-1]["obs"], grid, os.path.join(stage, "cloud.ply"))
+        n = write_ply(frames[-1]["obs"], grid, os.path.join(stage, "cloud.ply"), frames[-1]["layout"])
     print(json.dumps({"steps": len(frames) - 1, "points": n, "targets_found": info["targets_found"],
                       "floor_found": info["floor_found"], "out": args.out}))
     return 0

@@ -25,6 +25,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from search_coverage_envs.contract import ObsLayout
+
 from .io import atomic_write
 from .masks import env_masks, supports_masks
 from .stats import iqm, t_interval
@@ -40,16 +42,19 @@ def _points(info: dict) -> tuple[int, int, int]:
 def record_episode(agent, env: gym.Env, steps: int, seed: int, render: bool = False) -> tuple[list[dict], dict]:
     """One episode on layout ``reset(seed=seed)``, masked and deterministic as the protocol plays.
 
-    :return: one frame per step (``obs``, ``pose``, ``grid_shape``, ``points`` so far, and the
-        ``image`` of ``env.render()`` with ``render``), and the last info
+    :return: one frame per step (``obs``, ``pose``, ``grid_shape``, ``layout`` (the observation's
+        :class:`~search_coverage_envs.contract.ObsLayout`), ``points`` so far, and the ``image`` of
+        ``env.render()`` with ``render``), and the last info
     """
     obs, info = env.reset(seed=seed)
     if hasattr(agent, "reset"):
         agent.reset()
     grid = env.get_wrapper_attr("grid_shape")
+    layout = ObsLayout.of_space(env.observation_space)
 
     def frame(o, i):
-        out = {"obs": o, "pose": env.get_wrapper_attr("pose"), "grid_shape": grid, "points": _points(i)[0]}
+        out = {"obs": o, "pose": env.get_wrapper_attr("pose"), "grid_shape": grid, "layout": layout,
+               "points": _points(i)[0]}
         if render:
             out["image"] = env.render()
         return out

@@ -196,7 +196,7 @@ class EgoRaster(nn.Module):
     def __init__(self, layout: ObsLayout, size: int, extent: float, dim: int) -> None:
         super().__init__()
         self.size, self.extent = size, extent
-        self.channels = [layout.class_channel(c) for c in range(len(layout.classes))] + list(layout.row_scalars)
+        self.channels = [layout.class_channel(c) for c in layout.class_ids] + list(layout.row_scalars)
         c = len(self.channels)
         self.conv = nn.Sequential(
             nn.Conv2d(c, 16, 3, padding=1), nn.ReLU(),
@@ -239,7 +239,7 @@ class PointCloudExtractor(BaseFeaturesExtractor):
     :param raster_size: 0 (off), or the cells on a side of a bird's-eye grid in the agent's
         frame read by a small CNN (:class:`EgoRaster`), whose ``raster_dim`` features are
         concatenated to the point network's (the features grow to 2 * D + raster_dim). Needs an
-        observation of the env's contract (its channel count names its layout).
+        observation of the env's contract (its space, or its channel count, names its layout).
     :param raster_extent: half the grid's side, in the observation's normalised units (2.0: the
         whole scene from any pose, since coordinates lie in [-1, 1])
     :param raster_dim: the CNN's output width
@@ -296,7 +296,7 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         layout = None
         if raster_size:
             try:
-                layout = ObsLayout.from_n_channels(c_in)
+                layout = ObsLayout.of_space(observation_space)
             except ValueError as e:
                 raise ValueError(f"raster_size={raster_size} needs an observation of the env's contract: {e}") from None
         points_dim = 2 * attn_dim if point_net else embed_dim

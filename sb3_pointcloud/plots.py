@@ -11,10 +11,11 @@ import os
 
 import numpy as np
 
-from search_coverage_envs.contract import CLASSES, FLOOR, OBSTACLE, TARGET, TRAIL, WALL, ObsLayout
+from search_coverage_envs.contract import CLASSES, FLOOR, FRONTIER, OBSTACLE, TARGET, TRAIL, WALL, ObsLayout
 
 # Colours by the contract's class id.
-_COLOURS = {WALL: "#5a78c8", FLOOR: "#7cc47c", TARGET: "#ff9600", OBSTACLE: "#a0702c", TRAIL: "#b040b0"}
+_COLOURS = {WALL: "#5a78c8", FLOOR: "#7cc47c", TARGET: "#ff9600", OBSTACLE: "#a0702c", TRAIL: "#b040b0",
+            FRONTIER: "#d03030"}
 _CLASS_COLOURS = {c: (CLASSES[c], colour) for c, colour in _COLOURS.items()}
 
 
@@ -92,9 +93,10 @@ def plot_training(logdirs: list[str], path: str, alphas=(0.99, 0.997)) -> None:
     plt.close(fig)
 
 
-def _world_points(obs: np.ndarray, grid_shape) -> tuple[np.ndarray, np.ndarray]:
-    """World xyz (n, 3) and class ids (n,) of an observation's points (the contract's)."""
-    return ObsLayout.from_shape(obs.shape).world_points(obs, grid_shape)
+def _world_points(obs: np.ndarray, grid_shape, layout: ObsLayout | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """World xyz (n, 3) and class ids (n,) of an observation's points (the contract's): ``layout``,
+    else the one its channel count names."""
+    return (layout or ObsLayout.from_shape(obs.shape)).world_points(obs, grid_shape)
 
 
 def plot_episode(frames: list[dict], path: str, snapshots: list[int] | None = None) -> None:
@@ -109,7 +111,7 @@ def plot_episode(frames: list[dict], path: str, snapshots: list[int] | None = No
     nx, ny = frames[0]["grid_shape"]
     path_xy = np.array([(f["pose"][0] + 0.5, f["pose"][1] + 0.5) for f in frames])
     for ax, k in zip(axes[0], snapshots):
-        xyz, cls = _world_points(frames[k]["obs"], frames[k]["grid_shape"])
+        xyz, cls = _world_points(frames[k]["obs"], frames[k]["grid_shape"], frames[k].get("layout"))
         for c, (name, colour) in _CLASS_COLOURS.items():
             sel = cls == c
             if sel.any():
@@ -144,7 +146,7 @@ def plot_head_to_head(episodes: dict[str, list[dict]], path: str, title: str = "
     colours = ["#1e3cdc", "#d2691e", "#2e8b57", "#8b008b"]
     for k, (ax, (label, frames)) in enumerate(zip(axes[:n], episodes.items())):
         nx, ny = frames[0]["grid_shape"]
-        xyz, cls = _world_points(frames[-1]["obs"], frames[-1]["grid_shape"])
+        xyz, cls = _world_points(frames[-1]["obs"], frames[-1]["grid_shape"], frames[-1].get("layout"))
         for c, (name, colour) in _CLASS_COLOURS.items():
             sel = cls == c
             if sel.any():
@@ -173,9 +175,10 @@ def plot_head_to_head(episodes: dict[str, list[dict]], path: str, title: str = "
     plt.close(fig)
 
 
-def write_ply(obs: np.ndarray, grid_shape, path: str) -> int:
-    """The cloud of an observation as an ASCII PLY (x y z, and colour by class); returns n."""
-    xyz, cls = _world_points(obs, grid_shape)
+def write_ply(obs: np.ndarray, grid_shape, path: str, layout: ObsLayout | None = None) -> int:
+    """The cloud of an observation as an ASCII PLY (x y z, and colour by class); returns n.
+    ``layout``: the observation's (else the one its channel count names)."""
+    xyz, cls = _world_points(obs, grid_shape, layout)
     rgb = {c: tuple(int(col[i : i + 2], 16) for i in (1, 3, 5)) for c, (_, col) in _CLASS_COLOURS.items()}
     with open(path, "w") as f:
         f.write("ply\nformat ascii 1.0\n")

@@ -25,6 +25,9 @@ RASTER=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE, raster_siz
 # ... or the raster alone (no point network: the grid's CNN beside the agent row's embedding)
 GRID=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE, raster_size=27, point_net=False))")
 net=("${POINTS[@]}")
+# The YAML's env_kwargs; a variant that adds one repeats them all (the zoo's --env-kwargs replaces the dict).
+MEMORY=(max_episode_steps:100 trail:True time_feature:True time_horizon:100)
+envkw=()
 case "$variant" in
     base) params=(aux_gain_coef:0.0 "${BOOT[@]}") ;;                       # plain TD, the old default
     term) params=(aux_gain_coef:0.0 "${TERM[@]}") ;;
@@ -46,6 +49,8 @@ case "$variant" in
     peek_term_grid_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${GRID[@]}") ;;  # ... on the raster alone
     # + Q split into the gain head's first reward and the categorical head's return after it
     peek_term_raster_split) params=("${PEEK[@]}" "${TERM[@]}" aux_gain_split:True); net=("${RASTER[@]}") ;;
+    # + the frontier: unobserved cells beside observed floor become points of their own class
+    peek_term_raster_frontier) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}"); envkw=("${MEMORY[@]}" frontier:True) ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 params+=("${net[@]}")
@@ -62,6 +67,7 @@ if [ -z "$zip" ]; then
     [ -n "$ckpt" ] && resume=(-i "$ckpt")
     extra=()
     [ ${#params[@]} -gt 0 ] && extra=(-params "${params[@]}")
+    [ ${#envkw[@]} -gt 0 ] && extra+=(--env-kwargs "${envkw[@]}")
     # The CPU model and the load at the start beside the CPU time (one line per process, as
     # cpu.txt): the same config cost 23-26 CPU-minutes a seed in one session and 47-52 in another.
     echo "$(lscpu | sed -n 's/^Model name: *//p') family $(lscpu | sed -n 's/^CPU family: *//p') model" \

@@ -24,7 +24,7 @@ def render() -> str:
     params = inspect.signature(SearchCoverageEnv.__init__).parameters
     rows = [f"| `{name}` | `{p.default!r}` |" for name, p in params.items() if name != "self"]
     ids = [f"| `{env_id}` | `{kwargs}` |" for env_id, kwargs in search_coverage_envs.ENV_IDS.items()]
-    layouts = [f"| {lay.trail} | {lay.time_feature} | {lay.n_channels} | `{' '.join(lay.channels)}` |"
+    layouts = [f"| {lay.trail} | {lay.time_feature} | {lay.frontier} | {lay.n_channels} | `{' '.join(lay.channels)}` |"
                for lay in ALL_LAYOUTS]
     return "\n".join([
         "# The env: `SearchCoverageEnv`",
@@ -46,9 +46,12 @@ def render() -> str:
         "",
         "## Observation layouts (`search_coverage_envs.contract.ObsLayout`)",
         "",
-        "| trail | time_feature | channels | names |",
-        "|---|---|---|---|",
+        "| trail | time_feature | frontier | channels | names |",
+        "|---|---|---|---|---|",
         *layouts,
+        "",
+        "A frontier layout shares its channel count with another (the frontier class and the time",
+        "feature each add one), so the space names its layout: `ObsLayout.of_space(env.observation_space)`.",
         "",
         "## Constructor arguments",
         "",

@@ -11,8 +11,9 @@ from search_coverage_envs.contract import ALL_LAYOUTS, TRAIL, ObsLayout, to_worl
 from search_coverage_envs.search_coverage import SearchCoverageEnv
 
 SMALL = {"sensor_resolution": (80, 48)}
-OPTIONS = [{"trail": lay.trail, "time_feature": lay.time_feature, "time_horizon": 30} for lay in ALL_LAYOUTS]
-IDS = [f"trail={o['trail']}-time={o['time_feature']}" for o in OPTIONS]
+OPTIONS = [{"trail": lay.trail, "time_feature": lay.time_feature, "frontier": lay.frontier, "time_horizon": 30}
+           for lay in ALL_LAYOUTS]
+IDS = [f"trail={o['trail']}-time={o['time_feature']}-frontier={o['frontier']}" for o in OPTIONS]
 
 
 @pytest.mark.parametrize("options", OPTIONS, ids=IDS)
@@ -20,8 +21,11 @@ def test_check_env_and_layout_of_every_option_set(options):
     env = gym.make("SearchCoverage-v0", **SMALL, **options)
     gym_check_env(env.unwrapped, skip_render_check=True)
     sb3_check_env(env.unwrapped, warn=True)
-    lay = ObsLayout.from_shape(env.observation_space.shape)
+    lay = ObsLayout.of_space(env.observation_space)
     assert (lay.trail, lay.time_feature) == (options["trail"], options["time_feature"])
+    assert lay.frontier == options["frontier"]
+    if not lay.frontier:  # the option sets without the frontier are named by their channel count alone
+        assert ObsLayout.from_shape(env.observation_space.shape) == lay
 
 
 @pytest.mark.parametrize("options", OPTIONS, ids=IDS)

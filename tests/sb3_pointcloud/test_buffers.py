@@ -205,10 +205,11 @@ def test_next_action_mask_is_stored_packed_and_follows_the_n_step_end():
     assert s["next_action_masks"].all()  # no mask in the info: every action legal
 
 
-@pytest.mark.parametrize("layout", ALL_LAYOUTS, ids=lambda lay: f"trail={lay.trail}-time={lay.time_feature}")
+@pytest.mark.parametrize("layout", ALL_LAYOUTS,
+                         ids=lambda lay: f"trail={lay.trail}-time={lay.time_feature}-frontier={lay.frontier}")
 def test_codec_round_trip_on_every_layout(layout, rng):
     env = SearchCoverageEnv(sensor_resolution=(80, 48), trail=layout.trail, time_feature=layout.time_feature,
-                            max_episode_steps=50)
+                            frontier=layout.frontier, max_episode_steps=50)
     obs, _ = env.reset(seed=1)
     for _ in range(15):
         obs, *_ = env.step(rng.choice(np.flatnonzero(env.action_masks())))
