@@ -49,6 +49,8 @@ case "$variant" in
     peek_term_grid_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${GRID[@]}") ;;  # ... on the raster alone
     # + Q split into the gain head's first reward and the categorical head's return after it
     peek_term_raster_split) params=("${PEEK[@]}" "${TERM[@]}" aux_gain_split:True); net=("${RASTER[@]}") ;;
+    # gamma 0.9: the near term weighs more, as the area under the curve does
+    peek_term_raster_g90) params=("${PEEK[@]}" "${TERM[@]}" gamma:0.9); net=("${RASTER[@]}") ;;
     # + the frontier: unobserved cells beside observed floor become points of their own class
     peek_term_raster_frontier) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}"); envkw=("${MEMORY[@]}" frontier:True) ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;

@@ -32,7 +32,8 @@ SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward 
            "term_raster": "plain TD", "peek_term_grid": "TD + simulator labels (peek)",
            "peek_term_raster_eg50": "TD + simulator labels (peek) + the greedy teacher in exploration",
            "peek_term_grid_eg50": "TD + simulator labels (peek) + the greedy teacher in exploration",
-           "peek_term_raster_split": "TD + simulator labels (peek)"}
+           "peek_term_raster_split": "TD + simulator labels (peek)",
+           "peek_term_raster_frontier": "TD + simulator labels (peek)", "peek_term_raster_g90": "TD + simulator labels (peek)"}
 DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "term": "time limits as terminals",
                "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
                "peek_term_main": "peek_term retrained: the protocol's main seeds of peek_term (results/peek_term_seeds)",
@@ -47,6 +48,8 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "ter
                "peek_term_grid_eg50": "the raster alone (peek_term_grid) + half the exploratory steps take the peeked best action",
                "peek_term_raster_split": "the raster default + Q split into the gain head's first reward and "
                                          "the categorical head's rest (aux_gain_split)",
+               "peek_term_raster_frontier": "the raster default + the frontier in the observation (frontier=True)",
+               "peek_term_raster_g90": "the raster default with gamma 0.9 (0.95 in the default)",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
 DEFAULT = "peek_term_raster"  # the shipped config since 1166daa
 
@@ -158,7 +161,8 @@ def plot_curves(runs: dict, greedy_level: float, path: str) -> None:
                "peek_term_margin": "#e377c2", "peek_term_n10": "#8c564b", "peek_term_raster": "#bcbd22",
                "term_raster": "#7f7f7f", "peek_term_grid": "#000080",
                "peek_term_raster_eg50": "#2ca02c", "peek_term_grid_eg50": "#98df8a",
-               "peek_term_raster_split": "#ff9896"}
+               "peek_term_raster_split": "#ff9896", "peek_term_raster_frontier": "#1f77b4",
+               "peek_term_raster_g90": "#d62728"}
     for variant, seeds in runs.items():
         for k, s in enumerate(sorted(seeds)):
             c = seeds[s]["curve"]
