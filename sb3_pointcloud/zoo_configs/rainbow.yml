@@ -14,6 +14,8 @@ SearchCoverage-v0: &cpu
   # explore_greedy (the greedy teacher in exploration) stays 0: level with this over 5 seeds;
   # aux_gain_split (Q = the gain head's first reward + the rest) stays off: level in area and
   # 6 points behind at step 100 over 3 seeds (results.md, "The split Q").
+  # env_kwargs frontier (the map's unknown edge as points) stays off: level over 3 seeds
+  # (results.md, "The frontier in the observation").
   n_timesteps: !!float 4e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
