@@ -51,6 +51,8 @@ case "$variant" in
     peek_term_raster_split) params=("${PEEK[@]}" "${TERM[@]}" aux_gain_split:True); net=("${RASTER[@]}") ;;
     # gamma 0.9: the near term weighs more, as the area under the curve does
     peek_term_raster_g90) params=("${PEEK[@]}" "${TERM[@]}" gamma:0.9); net=("${RASTER[@]}") ;;
+    # the gain head's loss weighted 4x: the shared features are pushed harder to read what a move reveals
+    peek_term_raster_c4) params=(aux_gain_coef:4.0 "aux_gain_labels:'peek'" "${TERM[@]}"); net=("${RASTER[@]}") ;;
     # + the frontier: unobserved cells beside observed floor become points of their own class
     peek_term_raster_frontier) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}"); envkw=("${MEMORY[@]}" frontier:True) ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;

@@ -33,7 +33,8 @@ SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward 
            "peek_term_raster_eg50": "TD + simulator labels (peek) + the greedy teacher in exploration",
            "peek_term_grid_eg50": "TD + simulator labels (peek) + the greedy teacher in exploration",
            "peek_term_raster_split": "TD + simulator labels (peek)",
-           "peek_term_raster_frontier": "TD + simulator labels (peek)", "peek_term_raster_g90": "TD + simulator labels (peek)"}
+           "peek_term_raster_frontier": "TD + simulator labels (peek)", "peek_term_raster_g90": "TD + simulator labels (peek)",
+           "peek_term_raster_c4": "TD + simulator labels (peek)"}
 DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "term": "time limits as terminals",
                "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
                "peek_term_main": "peek_term retrained: the protocol's main seeds of peek_term (results/peek_term_seeds)",
@@ -50,6 +51,7 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "ter
                                          "the categorical head's rest (aux_gain_split)",
                "peek_term_raster_frontier": "the raster default + the frontier in the observation (frontier=True)",
                "peek_term_raster_g90": "the raster default with gamma 0.9 (0.95 in the default)",
+               "peek_term_raster_c4": "the raster default with the gain head's loss weighted 4x (aux_gain_coef 4)",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
 DEFAULT = "peek_term_raster"  # the shipped config since 1166daa
 
@@ -162,7 +164,7 @@ def plot_curves(runs: dict, greedy_level: float, path: str) -> None:
                "term_raster": "#7f7f7f", "peek_term_grid": "#000080",
                "peek_term_raster_eg50": "#2ca02c", "peek_term_grid_eg50": "#98df8a",
                "peek_term_raster_split": "#ff9896", "peek_term_raster_frontier": "#1f77b4",
-               "peek_term_raster_g90": "#d62728"}
+               "peek_term_raster_g90": "#d62728", "peek_term_raster_c4": "#9467bd"}
     for variant, seeds in runs.items():
         for k, s in enumerate(sorted(seeds)):
             c = seeds[s]["curve"]
