@@ -37,6 +37,8 @@ SearchCoverage-v0: &cpu
   learning_starts: 5000
   batch_size: 32
   # 0.95: the same level late, much faster early (docs/results.md, "The main job")
+  # (0.9 with the raster default: level in area, 5 points behind at step 100 over 3 seeds,
+  # results.md, "Gamma 0.9")
   gamma: 0.95
   train_freq: 4
   gradient_steps: 1
