@@ -4,6 +4,9 @@
 # plain play), into results/baselines_<SCENE>/rainbow_seed<S>/ so that scripts/scene_baselines.sh
 # lists it beside the baselines. Resumable: a killed run goes on from its checkpoint.
 #   STEPS=40000 nohup nice bash scripts/scene_agent.sh MultiRoom 0 > logs/agent_MultiRoom.log 2>&1 &
+# A variant of the default: TAG names it (the run and results folders get _TAG) and ENV_KWARGS adds
+# key:value pairs to the YAML's env_kwargs (which are repeated here: the zoo's --env-kwargs replaces
+# the dict), e.g. TAG=frontier ENV_KWARGS="frontier:True".
 # One torch thread by default (THREADS=2 only when nothing else runs: see arch_study.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,11 +17,21 @@ STEPS=${STEPS:-40000}  # the shipped n_timesteps (zoo_configs/rainbow.yml)
 EPISODES=${EPISODES:-100}  # the protocol: 100 (fewer only for a smoke test)
 THREADS=${THREADS:-1}
 ENV_ID=SearchCoverage-$SCENE-v0
-run=logs/scene_agents/$SCENE/seed$SEED
+TAG=${TAG:-}
+ENV_KWARGS=${ENV_KWARGS:-}
+suffix=${TAG:+_$TAG}
+if [ -n "$ENV_KWARGS" ] && [ -z "$TAG" ]; then
+    echo "ENV_KWARGS=$ENV_KWARGS needs a TAG, so that the variant's runs and results do not mix with the default's" >&2
+    exit 2
+fi
+envkw=()
+# shellcheck disable=SC2206  # the pairs are words
+[ -n "$ENV_KWARGS" ] && envkw=(--env-kwargs max_episode_steps:100 trail:True time_feature:True time_horizon:100 $ENV_KWARGS)
+run=logs/scene_agents/$SCENE$suffix/seed$SEED
 # The zoo writes each process's run to a new folder (_1, then _2 for a resumed one ...): the
 # newest file of a name across them is the latest checkpoint, or the final model.
 latest() { ls -v "$run/rainbow/${ENV_ID}_"*/"$1" 2>/dev/null | tail -n 1; }
-out=results/baselines_$SCENE/rainbow_seed$SEED
+out=results/baselines_$SCENE/rainbow${suffix}_seed$SEED
 # The training's CPU time (user + system, one line per process: a resumed run adds one), kept
 # beside the run: the evaluation below rewrites its output folder, where it is copied after.
 cpu=$run/cpu.txt
@@ -30,11 +43,11 @@ if [ -z "$zip" ]; then
     mkdir -p "$run"
     OMP_NUM_THREADS=$THREADS /usr/bin/time -a -o "$cpu" -f '%U %S %e' \
         $PY -m sb3_pointcloud train --algo rainbow --env "$ENV_ID" -n "$STEPS" -f "$run" \
-        --eval-freq 10000 --eval-episodes 10 --seed "$SEED" --num-threads "$THREADS" "${resume[@]}"
+        --eval-freq 10000 --eval-episodes 10 --seed "$SEED" --num-threads "$THREADS" "${resume[@]}" "${envkw[@]}"
     zip=$(latest "$ENV_ID.zip")
 fi
 dir=$(dirname "$zip")
-label=logs/scene_agents/${SCENE}_rainbow_seed$SEED.zip  # a short, distinct agent label
+label=logs/scene_agents/${SCENE}_rainbow${suffix}_seed$SEED.zip  # a short, distinct agent label
 cp "$zip" "$label"
 OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud evaluate --agents "$label" --env "$ENV_ID" \
     --episodes "$EPISODES" --steps 100 --seed 0 --out "$out" --no-progress --overwrite
