@@ -15,6 +15,10 @@ CPU preset, C51, PER, 3-step returns, masks, the env options) directly from the 
 - other: callbacks, logging, SB3's loop.
 
     python benchmarks/train_throughput.py --repeats 3 [--set aux_gain_peek_fraction=0.25] [--json out.json]
+
+``--n-envs N`` steps N envs in one DummyVecEnv and acts for all of them with one batched
+forward (masks per env); ``train_freq`` is divided by N, so that the updates per env step, and
+the samples each one learns from, stay the config's. The timed ``--steps`` are env steps.
 """
 
 from __future__ import annotations
@@ -49,12 +53,14 @@ def _timed(obj, name: str, bucket: str, acc: dict) -> None:
     setattr(obj, name, wrapper)
 
 
-def build(seed: int, learning_starts: int, overrides: dict | None = None):
+def build(seed: int, learning_starts: int, overrides: dict | None = None, n_envs: int = 1):
     conf = yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))["SearchCoverage-v0"]
     env_kwargs = conf.get("env_kwargs", {})
-    env = DummyVecEnv([lambda: CollisionFreeWrapper(gym.make("SearchCoverage-v0", **env_kwargs))])
+    env = DummyVecEnv([lambda: CollisionFreeWrapper(gym.make("SearchCoverage-v0", **env_kwargs))] * n_envs)
     skip = {"policy", "n_timesteps", "env_kwargs", "env_wrapper", "callback", "policy_kwargs", "replay_buffer_kwargs"}
     kw = {k: v for k, v in conf.items() if k not in skip}
+    if n_envs > 1:  # SB3 counts train_freq in steps of the VecEnv: n_envs env steps each
+        kw["train_freq"] = train_freq_per_vec_step(int(kw.get("train_freq", 4)), n_envs)
     kw.update(learning_starts=learning_starts, seed=seed,
               policy_kwargs=eval(conf["policy_kwargs"], {"dict": dict}),  # noqa: S307 - our YAML
               replay_buffer_kwargs=eval(conf["replay_buffer_kwargs"], {"dict": dict}))  # noqa: S307
@@ -72,8 +78,16 @@ def build(seed: int, learning_starts: int, overrides: dict | None = None):
     return Rainbow(conf["policy"], env, **kw)
 
 
+def train_freq_per_vec_step(train_freq: int, n_envs: int) -> int:
+    """The VecEnv steps between updates that keep ``train_freq`` env steps between them."""
+    if train_freq % n_envs:
+        raise SystemExit(f"--n-envs {n_envs} must divide the config's train_freq ({train_freq}), so that the "
+                         "updates per env step stay the same")
+    return train_freq // n_envs
+
+
 def run(args) -> dict:
-    model = build(args.seed, args.warmup, dict(args.set or []))
+    model = build(args.seed, args.warmup, dict(args.set or []), args.n_envs)
     model.learn(args.warmup + 1)  # fill, past learning_starts, and compile nothing
     acc: dict[str, float] = defaultdict(float)
     inner: dict[str, float] = defaultdict(float)
@@ -118,16 +132,20 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-envs", type=int, default=1,
+                   help="envs stepped together, one batched forward to act (train_freq is divided by it)")
     p.add_argument("--set", action="append", type=_assignment, metavar="NAME=VALUE",
                    help="override one of the config's algorithm arguments (a Python literal), e.g. "
                         "aux_gain_peek_fraction=0.25 (repeatable)")
     p.add_argument("--json", default=None)
     args = p.parse_args()
+    if args.n_envs < 1:
+        p.error(f"--n-envs must be >= 1, got {args.n_envs}")
     if args.threads:
         th.set_num_threads(args.threads)
     runs = [run(args) for _ in range(args.repeats)]
     res = {k: round(statistics.median(r[k] for r in runs), 3) for k in runs[0]}
-    res.update(threads=th.get_num_threads(), steps=args.steps, repeats=args.repeats)
+    res.update(threads=th.get_num_threads(), steps=args.steps, repeats=args.repeats, n_envs=args.n_envs)
     emit(res, args.json)
 
 

@@ -6,10 +6,14 @@
 # line per process, and the CPU model in machine.txt, beside the evaluation
 # (results/cloud_ablation/<variant>/seed<S>/).
 #   STEPS=40000 bash scripts/cloud_ablation.sh base 0     # variants: see VARIANTS below
+# Every SNAPSHOT_FREQ env steps (5000, the training evaluations' period; 0: none) the model is saved
+# (the zoo's --save-freq), and after training each snapshot is played on the same layouts
+# (scripts/area_curve.py -> area_curve.json: the area against CPU minutes, for cloud_report.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 STEPS=${STEPS:-40000}
+SNAPSHOT_FREQ=${SNAPSHOT_FREQ:-5000}
 variant=$1; seed=$2
 # Every variant sets both switches and the network itself, so that it means the same whatever the
 # YAML's default is (plain TD until 5b8fa7e, peek_term until 1166daa, peek_term_raster since).
@@ -72,6 +76,7 @@ if [ -z "$zip" ]; then
     extra=()
     [ ${#params[@]} -gt 0 ] && extra=(-params "${params[@]}")
     [ ${#envkw[@]} -gt 0 ] && extra+=(--env-kwargs "${envkw[@]}")
+    [ "$SNAPSHOT_FREQ" -gt 0 ] && extra+=(--save-freq "$SNAPSHOT_FREQ")
     # The CPU model and the load at the start beside the CPU time (one line per process, as
     # cpu.txt): the same config cost 23-26 CPU-minutes a seed in one session and 47-52 in another.
     echo "$(lscpu | sed -n 's/^Model name: *//p') family $(lscpu | sed -n 's/^CPU family: *//p') model" \
@@ -87,4 +92,7 @@ if [ ! -f "$out/eval/summary.json" ]; then
     cp "$zip" "$run.zip"  # a short, distinct agent label
     OMP_NUM_THREADS=1 $PY -m sb3_pointcloud evaluate --agents "$run.zip" --seed 1000 --episodes 30 --steps 100 \
         --out "$out/eval" --no-progress
+fi
+if [ "$SNAPSHOT_FREQ" -gt 0 ]; then  # resumable: snapshots already played are skipped
+    OMP_NUM_THREADS=1 $PY scripts/area_curve.py "$run" "$out" --no-progress
 fi

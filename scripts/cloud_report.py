@@ -6,7 +6,9 @@ on the same layouts (1000-1029, not the protocol's), with the CPU time of each t
 Reads ``<variant>/seed<S>/eval/episodes.csv`` (plain play: masked, deterministic), ``cpu.txt``
 (user, system and wall seconds of the training process, one line per process of a resumed run)
 and ``evaluations_cpu.json`` (the training run's own masked evaluations, 5 episodes each, against
-its process CPU time), and ``baselines/episodes.csv``.
+its process CPU time), ``area_curve.json`` where a run's snapshots were played on the layouts
+(``scripts/area_curve.py``: the CPU minutes to greedy's area, and ``area_curve.png``), and
+``baselines/episodes.csv``.
 """
 
 from __future__ import annotations
@@ -71,8 +73,10 @@ def collect(root: str) -> dict:
         (run,) = load(os.path.join(seed_dir, "eval")).values()
         curve_path = os.path.join(seed_dir, "evaluations_cpu.json")
         curve = json.load(open(curve_path)) if os.path.exists(curve_path) else []
+        area_path = os.path.join(seed_dir, "area_curve.json")  # scripts/area_curve.py: snapshots played here
+        area_curve = json.load(open(area_path)) if os.path.exists(area_path) else []
         out.setdefault(variant, {})[seed] = {**run, "cpu_s": cpu_seconds(os.path.join(seed_dir, "cpu.txt")),
-                                             "curve": curve}
+                                             "curve": curve, "area_curve": area_curve}
     return out
 
 
@@ -96,6 +100,18 @@ def cpu_to_reach(curve: list[dict], level: float) -> float | None:
     return None
 
 
+def cpu_to_area(area_curve: list[dict], level: float) -> float | str | None:
+    """CPU minutes at the first snapshot whose area on the layouts reaches ``level``: None where the
+    run has no snapshots played (scripts/area_curve.py), "never" where none reaches it, "?" where the
+    snapshot that does has no CPU time (no training evaluation at its step)."""
+    if not area_curve:
+        return None
+    for row in area_curve:
+        if row["area"] >= level:
+            return "?" if row["cpu_seconds"] is None else row["cpu_seconds"] / 60
+    return "never"
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("root", nargs="?", default="results/cloud_ablation")
@@ -116,8 +132,8 @@ def main() -> int:
         "",
         "| variant | signals | seeds | step 100 per seed | mean | IQM [95 % CI] | area per seed | mean area | "
         f"P(> greedy) step 100 / area | P(> base) step 100 / area | P(> {a.against}) step 100 / area | "
-        "CPU min per seed | CPU min to greedy's level (training evals) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "CPU min per seed | CPU min to greedy's level (training evals) | CPU min to greedy's area (snapshots) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for variant in sorted(runs, key=lambda v: list(DESCRIPTION).index(v) if v in DESCRIPTION else 99):
         seeds = runs[variant]
@@ -130,13 +146,15 @@ def main() -> int:
         vs_base, vs_default = (_against(runs, ref, variant, finals, aucs, a.reps) for ref in ("base", a.against))
         cpu = [seeds[s]["cpu_s"] / 60 for s in order]
         reach = [cpu_to_reach(seeds[s]["curve"], float(greedy["final"].mean())) for s in order]
+        to_area = [cpu_to_area(seeds[s]["area_curve"], float(greedy["auc"].mean())) for s in order]
         report[variant] = {"seeds": order, "final_per_seed": finals.mean(1).round(2).tolist(),
                            "auc_per_seed": aucs.mean(1).round(2).tolist(), "final_iqm": [round(v, 2) for v in iqm],
                            "p_improvement_final": round(poi_f, 3), "p_improvement_auc": round(poi_a, 3),
                            "p_improvement_over_base": None if vs_base is None else [round(v, 3) for v in vs_base],
                            f"p_improvement_over_{a.against}": None if vs_default is None else [round(v, 3) for v in vs_default],
                            "cpu_minutes": [round(c, 1) for c in cpu],
-                           "cpu_minutes_to_greedy_level": [None if r is None else round(r, 1) for r in reach]}
+                           "cpu_minutes_to_greedy_level": [None if r is None else round(r, 1) for r in reach],
+                           "cpu_minutes_to_greedy_area": [round(r, 1) if isinstance(r, float) else r for r in to_area]}
         fmt = lambda xs: ", ".join(f"{x:.1f}" for x in xs)  # noqa: E731
         lines.append(
             f"| {variant}: {DESCRIPTION.get(variant, '')} | {SIGNALS.get(variant, '?')} | {len(order)} | "
@@ -144,16 +162,27 @@ def main() -> int:
             f"{fmt(aucs.mean(1))} | {aucs.mean():.1f} | {poi_f:.2f} / {poi_a:.2f} | "
             f"{'' if vs_base is None else f'{vs_base[0]:.2f} / {vs_base[1]:.2f}'} | "
             f"{'' if vs_default is None else f'{vs_default[0]:.2f} / {vs_default[1]:.2f}'} | {fmt(cpu)} | "
-            f"{', '.join('never' if r is None else f'{r:.1f}' for r in reach)} |")
+            f"{', '.join('never' if r is None else f'{r:.1f}' for r in reach)} | "
+            f"{'' if all(r is None for r in to_area) else ', '.join(_minutes(r) for r in to_area)} |")
     text = "\n".join(lines) + "\n"
     print(text)
     atomic_write(os.path.join(a.root, "report.md"), lambda f: f.write(text))
     atomic_write(os.path.join(a.root, "report.json"), lambda f: json.dump(report, f, indent=1))
     plot_curves(runs, float(greedy["final"].mean()), os.path.join(a.root, "cpu_curve.png"))
+    if any(seed["area_curve"] for seeds in runs.values() for seed in seeds.values()):
+        plot_curves(runs, float(greedy["auc"].mean()), os.path.join(a.root, "area_curve.png"), area=True)
     return 0
 
 
-def plot_curves(runs: dict, greedy_level: float, path: str) -> None:
+def _minutes(r) -> str:
+    if r is None:
+        return "not played"
+    return f"{r:.1f}" if isinstance(r, float) else r
+
+
+def plot_curves(runs: dict, greedy_level: float, path: str, area: bool = False) -> None:
+    """Score against training CPU minutes, a line per run: the 5-episode training evaluations'
+    final points, or (``area``) the area under the curve of the snapshots played on the layouts."""
     from sb3_pointcloud.plots import _plt
 
     plt = _plt()
@@ -167,13 +196,18 @@ def plot_curves(runs: dict, greedy_level: float, path: str) -> None:
                "peek_term_raster_g90": "#d62728", "peek_term_raster_c4": "#9467bd"}
     for variant, seeds in runs.items():
         for k, s in enumerate(sorted(seeds)):
-            c = seeds[s]["curve"]
+            if area:
+                c = [r for r in seeds[s]["area_curve"] if r["cpu_seconds"] is not None]
+                xs, ys = [r["cpu_seconds"] / 60 for r in c], [r["area"] for r in c]
+            else:
+                c = seeds[s]["curve"]
+                xs, ys = [r["cpu_seconds"] / 60 for r in c], [r["mean_reward"] for r in c]
             if c:
-                ax.plot([r["cpu_seconds"] / 60 for r in c], [r["mean_reward"] for r in c], color=colours.get(variant),
-                        alpha=0.8, label=variant if k == 0 else None, marker=".")
+                ax.plot(xs, ys, color=colours.get(variant), alpha=0.8, label=variant if k == 0 else None, marker=".")
     ax.axhline(greedy_level, color="black", linestyle="--", linewidth=1, label="greedy (layouts 1000-1029)")
     ax.set_xlabel("training CPU minutes (user + system)")
-    ax.set_ylabel("masked evaluation during training (5 episodes)")
+    ax.set_ylabel("area under the curve, snapshots on layouts 1000-1029 (30 x 100 steps)" if area
+                  else "masked evaluation during training (5 episodes)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
