@@ -47,6 +47,8 @@ case "$variant" in
     # + a bird's-eye grid of the points in the agent's frame, read by a small CNN beside the point network
     peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;  # the default since 1166daa
     term_raster) params=(aux_gain_coef:0.0 "${TERM[@]}"); net=("${RASTER[@]}") ;;  # its plain-TD row
+    # ... with the gain head on the taken action's reward: no simulator labels, no peeks
+    term_raster_reward) params=(aux_gain_coef:1.0 "aux_gain_labels:'reward'" "${TERM[@]}"); net=("${RASTER[@]}") ;;
     peek_term_grid) params=("${PEEK[@]}" "${TERM[@]}"); net=("${GRID[@]}") ;;       # the raster alone: the CPU budget
     # + the greedy teacher in exploration: half the exploratory steps take the peeked best action
     peek_term_raster_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${RASTER[@]}") ;;

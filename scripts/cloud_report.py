@@ -36,7 +36,7 @@ SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward 
            "peek_term_grid_eg50": "TD + simulator labels (peek) + the greedy teacher in exploration",
            "peek_term_raster_split": "TD + simulator labels (peek)",
            "peek_term_raster_frontier": "TD + simulator labels (peek)", "peek_term_raster_g90": "TD + simulator labels (peek)",
-           "peek_term_raster_c4": "TD + simulator labels (peek)"}
+           "peek_term_raster_c4": "TD + simulator labels (peek)", "term_raster_reward": "plain TD + reward labels"}
 DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "term": "time limits as terminals",
                "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
                "peek_term_main": "peek_term retrained: the protocol's main seeds of peek_term (results/peek_term_seeds)",
@@ -46,6 +46,7 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "ter
                "peek_term_n10": "peek_term with 10-step returns (3 in the default)",
                "peek_term_raster": "peek_term + a bird's-eye grid in the agent's frame, read by a CNN (raster_size 27)",
                "term_raster": "time limits as terminals + the raster branch: the raster default's plain-TD row",
+               "term_raster_reward": "term_raster + the gain head on the taken action's reward (no simulator labels)",
                "peek_term_grid": "peek_term + the raster alone (point_net=False: no point network)",
                "peek_term_raster_eg50": "the raster default + half the exploratory steps take the peeked best action",
                "peek_term_grid_eg50": "the raster alone (peek_term_grid) + half the exploratory steps take the peeked best action",
@@ -193,7 +194,8 @@ def plot_curves(runs: dict, greedy_level: float, path: str, area: bool = False) 
                "term_raster": "#7f7f7f", "peek_term_grid": "#000080",
                "peek_term_raster_eg50": "#2ca02c", "peek_term_grid_eg50": "#98df8a",
                "peek_term_raster_split": "#ff9896", "peek_term_raster_frontier": "#1f77b4",
-               "peek_term_raster_g90": "#d62728", "peek_term_raster_c4": "#9467bd"}
+               "peek_term_raster_g90": "#d62728", "peek_term_raster_c4": "#9467bd",
+               "term_raster_reward": "#8c564b"}
     for variant, seeds in runs.items():
         for k, s in enumerate(sorted(seeds)):
             if area:
