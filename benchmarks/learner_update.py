@@ -5,7 +5,11 @@ forwards on the next observations (double-DQN action choice, target distribution
 categorical projection, the cross-entropy loss and an Adam step. Ours is timed in several
 configurations; the naive public-style reference (benchmarks/naive_pct.py) in the same run.
 
-    python benchmarks/learner_update.py [--updates 6] [--archs Cs256s128h8 Cs32h4]
+    python benchmarks/learner_update.py [--updates 6] [--archs Cs256s128h8 Cs32h4] [--batch 32]
+
+``--batch 64`` times the update at twice the batch: with updates half as often (train_freq 8
+instead of 4) the samples per env step stay the same, so samples/s = batch x updates/s
+compares the two.
 """
 
 from __future__ import annotations
@@ -83,14 +87,15 @@ def make_update(online, target, support, share_knn: bool):
         target.ex.neighbour_cache = online.ex.neighbour_cache
 
     def update(obs, next_obs, actions, rewards, dones):
+        rows = th.arange(len(obs))
         with th.no_grad():
             ctx = online.ex.neighbour_cache.active() if share_knn else contextlib.nullcontext()
             with ctx:
                 next_a = (online(next_obs).softmax(-1) * support).sum(-1).argmax(1)  # (B,)
-                next_p = target(next_obs).softmax(-1)[th.arange(B), next_a]  # (B, Z)
+                next_p = target(next_obs).softmax(-1)[rows, next_a]  # (B, Z)
             m = categorical_projection(next_p.float(), rewards[:, None], dones[:, None],
-                                       th.full((B, 1), GAMMA), support)
-        logits = online(obs)[th.arange(B), actions].float()  # (B, Z)
+                                       th.full((len(obs), 1), GAMMA), support)
+        logits = online(obs)[rows, actions].float()  # (B, Z)
         loss = -(m * logits.log_softmax(-1)).sum(-1).mean()
         opt.zero_grad()
         loss.backward()
@@ -122,21 +127,25 @@ def main(argv=None) -> None:
                         '"attn_dim": 64, "egocentric": true}\' (default: the paper widths)')
     p.add_argument("--configs", nargs="+", default=None, choices=["fp32", "fp32+shared_knn", "bf16+shared_knn"],
                    help="which configurations to time (default: all three)")
+    p.add_argument("--batch", type=int, default=B, help=f"transitions per update (default {B})")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    if args.batch < 1:
+        p.error(f"--batch must be >= 1, got {args.batch}")
+    batch = args.batch
     th.manual_seed(0)
-    pool = observations(4 * B, fill=args.fill)
+    pool = observations(4 * batch, fill=args.fill)
     space = SearchCoverageEnv(sensor_resolution=(8, 6)).observation_space
     support = th.linspace(V_MIN, V_MAX, N_ATOMS)
     g = th.Generator().manual_seed(0)
     batches = []
     for _ in range(3):
-        i = th.randint(len(pool), (B,), generator=g)
-        j = th.randint(len(pool), (B,), generator=g)
-        batches.append((pool[i], pool[j], th.randint(6, (B,), generator=g), th.rand(B, generator=g) * 10,
-                        (th.rand(B, generator=g) < 0.05).float()))
+        i = th.randint(len(pool), (batch,), generator=g)
+        j = th.randint(len(pool), (batch,), generator=g)
+        batches.append((pool[i], pool[j], th.randint(6, (batch,), generator=g), th.rand(batch, generator=g) * 10,
+                        (th.rand(batch, generator=g) < 0.05).float()))
     n_valid = float(pool[..., -1].sum(1).mean())
-    res = {"fill": args.fill, "batch": B, "rows": pool.shape[1], "mean_valid_rows": round(n_valid, 1), "threads": th.get_num_threads(),
+    res = {"fill": args.fill, "batch": batch, "rows": pool.shape[1], "mean_valid_rows": round(n_valid, 1), "threads": th.get_num_threads(),
            "updates_per_s": {}}
     configs = [("fp32", {}, False), ("fp32+shared_knn", {}, True), ("bf16+shared_knn", {"bf16": True}, True)]
     configs = [c for c in configs if args.configs is None or c[0] in args.configs]
