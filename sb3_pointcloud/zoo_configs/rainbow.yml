@@ -57,6 +57,8 @@ SearchCoverage-v0: &cpu
   # The gain head: an auxiliary loss that predicts log(1 + the points) each action would bring,
   # labelled by the simulator's peek in training only (privileged labels; the deployed policy
   # sees only its observation). aux_gain_coef: 0.0 gives plain TD, the paper's setting.
+  # (4.0: the head reads a little better, Q does not follow; 7.7 / 5.3 points behind over 3 seeds,
+  # results.md, "The gain head weighted 4x")
   aux_gain_coef: 1.0
   aux_gain_labels: 'peek'
   # raster_size=27: beside the point network, a bird's-eye grid of the points in the agent's
