@@ -208,7 +208,7 @@ def plot_curves(runs: dict, greedy_level: float, path: str, area: bool = False) 
                 ax.plot(xs, ys, color=colours.get(variant), alpha=0.8, label=variant if k == 0 else None, marker=".")
     ax.axhline(greedy_level, color="black", linestyle="--", linewidth=1, label="greedy (layouts 1000-1029)")
     ax.set_xlabel("training CPU minutes (user + system)")
-    ax.set_ylabel("area under the curve, snapshots on layouts 1000-1029 (30 x 100 steps)" if area
+    ax.set_ylabel("area, snapshots on layouts 1000-1029" if area
                   else "masked evaluation during training (5 episodes)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
