@@ -69,6 +69,7 @@ SearchCoverage-Clutter-v0: *cpu
 
 # MultiRoom, 3 seeds at 40k steps: 511.4 / area 355.5 on the protocol, level with frontier
 # (523.7 / 354.4), behind lookahead-2's area (377.8): results.md, "The baselines on the other scenes".
+# The frontier observation (env_kwargs frontier: true) there: 504.5 / 352.8 over 3 seeds, level; off.
 SearchCoverage-MultiRoom-v0:
   <<: *cpu
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
