@@ -27,17 +27,22 @@ from sb3_pointcloud.evaluation import load_agent, run_agent, summarize
 from sb3_pointcloud.experiment import make_env
 from sb3_pointcloud.io import atomic_write
 
-PATTERNS = (r"rl_model_(\d+)_steps\.zip$", r"model_(\d+)\.zip$")
+
+def snapshot_steps(path: str) -> int | None:
+    """The env steps of a snapshot file (the zoo's ``rl_model_<N>_steps.zip``, or
+    ``snapshots/model_<N>.zip``), None for any other file."""
+    name, folder = os.path.basename(path), os.path.basename(os.path.dirname(path))
+    m = re.fullmatch(r"rl_model_(\d+)_steps\.zip", name) or (folder == "snapshots" and re.fullmatch(r"model_(\d+)\.zip", name))
+    return int(m.group(1)) if m else None
 
 
 def snapshots(run: str) -> dict[int, str]:
     """{env steps: path} of every snapshot under ``run`` (the newest path where a step repeats)."""
     found = {}
     for path in sorted(glob.glob(os.path.join(run, "**", "*.zip"), recursive=True), key=os.path.getmtime):
-        for pattern in PATTERNS:
-            m = re.search(pattern, os.path.basename(path))
-            if m and (pattern == PATTERNS[0] or os.path.basename(os.path.dirname(path)) == "snapshots"):
-                found[int(m.group(1))] = path
+        steps = snapshot_steps(path)
+        if steps is not None:
+            found[steps] = path
     return dict(sorted(found.items()))
 
 

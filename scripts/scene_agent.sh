@@ -5,8 +5,8 @@
 # lists it beside the baselines. Resumable: a killed run goes on from its checkpoint.
 #   STEPS=40000 nohup nice bash scripts/scene_agent.sh MultiRoom 0 > logs/agent_MultiRoom.log 2>&1 &
 # A variant of the default: TAG names it (the run and results folders get _TAG) and ENV_KWARGS adds
-# key:value pairs to the YAML's env_kwargs (which are repeated here: the zoo's --env-kwargs replaces
-# the dict), e.g. TAG=frontier ENV_KWARGS="frontier:True".
+# key:value pairs to the scene's env_kwargs in the YAML (read from it and passed whole, since the
+# zoo's --env-kwargs replaces the dict), e.g. TAG=frontier ENV_KWARGS="frontier:True".
 # One torch thread by default (THREADS=2 only when nothing else runs: see arch_study.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,8 +25,13 @@ if [ -n "$ENV_KWARGS" ] && [ -z "$TAG" ]; then
     exit 2
 fi
 envkw=()
-# shellcheck disable=SC2206  # the pairs are words
-[ -n "$ENV_KWARGS" ] && envkw=(--env-kwargs max_episode_steps:100 trail:True time_feature:True time_horizon:100 $ENV_KWARGS)
+if [ -n "$ENV_KWARGS" ]; then
+    yaml_kw=$($PY -c 'import sys, yaml; from importlib import resources
+conf = yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))[sys.argv[1]]
+print(" ".join(f"{k}:{v}" for k, v in conf.get("env_kwargs", {}).items()))' "$ENV_ID")
+    # shellcheck disable=SC2206  # the pairs are words
+    envkw=(--env-kwargs $yaml_kw $ENV_KWARGS)
+fi
 run=logs/scene_agents/$SCENE$suffix/seed$SEED
 # The zoo writes each process's run to a new folder (_1, then _2 for a resumed one ...): the
 # newest file of a name across them is the latest checkpoint, or the final model.
