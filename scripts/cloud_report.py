@@ -1,14 +1,16 @@
 """Issue 23's ablation report: each variant over its training seeds, against greedy and lookahead-2
 on the same layouts (1000-1029, not the protocol's), with the CPU time of each training run.
 
-    python scripts/cloud_report.py results/cloud_ablation [--reps 2000]   # report.md, report.json, cpu_curve.png
+    python scripts/cloud_report.py results/cloud_ablation [--reps 2000]   # report.md, report.json, *.png
 
 Reads ``<variant>/seed<S>/eval/episodes.csv`` (plain play: masked, deterministic), ``cpu.txt``
 (user, system and wall seconds of the training process, one line per process of a resumed run)
 and ``evaluations_cpu.json`` (the training run's own masked evaluations, 5 episodes each, against
 its process CPU time), ``area_curve.json`` where a run's snapshots were played on the layouts
 (``scripts/area_curve.py``: the CPU minutes to greedy's area, and ``area_curve.png``), and
-``baselines/episodes.csv``.
+``baselines/episodes.csv``. ``old_new_curve.png`` puts the old default (``base``, plain TD) beside
+the shipped one over their seeds: the training evaluations and the snapshots' area against CPU minutes,
+the mean over seeds with their range.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward 
            "peek_term_grid_eg50": "TD + simulator labels (peek) + the greedy teacher in exploration",
            "peek_term_raster_split": "TD + simulator labels (peek)",
            "peek_term_raster_frontier": "TD + simulator labels (peek)", "peek_term_raster_g90": "TD + simulator labels (peek)",
-           "peek_term_raster_c4": "TD + simulator labels (peek)", "term_raster_reward": "plain TD + reward labels"}
+           "peek_term_raster_c4": "TD + simulator labels (peek)", "term_raster_reward": "TD + reward labels (no simulator)"}
 DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "term": "time limits as terminals",
                "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
                "peek_term_main": "peek_term retrained: the protocol's main seeds of peek_term (results/peek_term_seeds)",
@@ -172,7 +174,58 @@ def main() -> int:
     plot_curves(runs, float(greedy["final"].mean()), os.path.join(a.root, "cpu_curve.png"))
     if any(seed["area_curve"] for seeds in runs.values() for seed in seeds.values()):
         plot_curves(runs, float(greedy["auc"].mean()), os.path.join(a.root, "area_curve.png"), area=True)
+    if "base" in runs and DEFAULT in runs:
+        plot_old_new(runs, float(greedy["final"].mean()), float(greedy["auc"].mean()),
+                     os.path.join(a.root, "old_new_curve.png"))
     return 0
+
+
+def seed_band(curves: list[list[dict]], key: str) -> dict[str, np.ndarray]:
+    """The mean over seeds of ``key`` at each env step that every seed's curve has (with a CPU time),
+    with the seeds' minimum and maximum and their mean CPU minutes there. ``curves``: one list of rows
+    (``timesteps``, ``cpu_seconds``, ``key``) per seed; seeds without rows are left out."""
+    curves = [[r for r in c if r.get("cpu_seconds") is not None] for c in curves]
+    curves = [c for c in curves if c]
+    if not curves:
+        return {name: np.zeros(0) for name in ("steps", "cpu_minutes", "mean", "low", "high")}
+    steps = sorted(set.intersection(*({r["timesteps"] for r in c} for c in curves)))
+    at = [{r["timesteps"]: r for r in c} for c in curves]
+    values = np.array([[seed[n][key] for n in steps] for seed in at], dtype=float).reshape(len(at), len(steps))
+    cpu = np.array([[seed[n]["cpu_seconds"] / 60 for n in steps] for seed in at], dtype=float).reshape(len(at), len(steps))
+    return {"steps": np.array(steps), "cpu_minutes": cpu.mean(0), "mean": values.mean(0),
+            "low": values.min(0), "high": values.max(0)}
+
+
+def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str, old: str = "base",
+                 new: str = DEFAULT) -> None:
+    """The issue's figure: the old default beside the new over their seeds, against training CPU minutes.
+    Left: the training runs' own evaluations (5 episodes, points at the last step); right: the area
+    of the snapshots played on layouts 1000-1029. A line is the mean over the seeds that have that
+    step, the band their range; the label says how many seeds."""
+    from sb3_pointcloud.plots import _plt
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
+    panels = ((axes[0], "curve", "mean_reward", greedy_final, "masked evaluation during training (5 episodes)"),
+              (axes[1], "area_curve", "area", greedy_auc, "area, snapshots on layouts 1000-1029"))
+    for ax, field, key, level, ylabel in panels:
+        for variant, colour in ((old, "#555555"), (new, "#d62728")):
+            band = seed_band([runs[variant][s][field] for s in sorted(runs[variant])], key)
+            n = sum(1 for s in runs[variant].values() if s[field])
+            if not len(band["steps"]):
+                continue
+            label = f"{variant}: {'old default' if variant == old else 'shipped'}, {SIGNALS.get(variant, '?')}, {n} seeds"
+            ax.plot(band["cpu_minutes"], band["mean"], color=colour, marker=".", label=label)
+            ax.fill_between(band["cpu_minutes"], band["low"], band["high"], color=colour, alpha=0.2)
+        ax.axhline(level, color="black", linestyle="--", linewidth=1, label="greedy (layouts 1000-1029)")
+        ax.set_xlabel("training CPU minutes (user + system)")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle("the old default (plain TD) beside the shipped one: mean over seeds, band = their range", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def _minutes(r) -> str:
