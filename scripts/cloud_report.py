@@ -9,7 +9,7 @@ and ``evaluations_cpu.json`` (the training run's own masked evaluations, 5 episo
 its process CPU time), ``area_curve.json`` where a run's snapshots were played on the layouts
 (``scripts/area_curve.py``: the CPU minutes to greedy's area, and ``area_curve.png``), and
 ``baselines/episodes.csv``. ``old_new_curve.png`` puts the old default (``base``, plain TD) beside
-the shipped one over their seeds: the training evaluations and the snapshots' area against CPU minutes,
+the shipped one over their seeds (and the gain head on rewards alone): the training evaluations and the snapshots' area against CPU minutes,
 the mean over seeds with their range.
 """
 
@@ -196,9 +196,14 @@ def seed_band(curves: list[list[dict]], key: str) -> dict[str, np.ndarray]:
             "low": values.min(0), "high": values.max(0)}
 
 
-def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str, old: str = "base",
-                 new: str = DEFAULT) -> None:
-    """The issue's figure: the old default beside the new over their seeds, against training CPU minutes.
+# The old-beside-new figure's lines: the old default, the shipped one, and the gain head on rewards alone.
+OLD_NEW = {"base": ("old default", "#555555"), DEFAULT: ("shipped", "#d62728"),
+           "term_raster_reward": ("no simulator labels", "#1f77b4")}
+
+
+def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str) -> None:
+    """The issue's figure: the old default beside the new over their seeds (and the variants of ``OLD_NEW``
+    that have runs), against training CPU minutes.
     Left: the training runs' own evaluations (5 episodes, points at the last step); right: the area
     of the snapshots played on layouts 1000-1029. A line is the mean over the seeds that have that
     step, the band their range; the label says how many seeds."""
@@ -209,12 +214,14 @@ def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str, 
     panels = ((axes[0], "curve", "mean_reward", greedy_final, "masked evaluation during training (5 episodes)"),
               (axes[1], "area_curve", "area", greedy_auc, "area, snapshots on layouts 1000-1029"))
     for ax, field, key, level, ylabel in panels:
-        for variant, colour in ((old, "#555555"), (new, "#d62728")):
+        for variant, (role, colour) in OLD_NEW.items():
+            if variant not in runs:
+                continue
             band = seed_band([runs[variant][s][field] for s in sorted(runs[variant])], key)
             n = sum(1 for s in runs[variant].values() if s[field])
             if not len(band["steps"]):
                 continue
-            label = f"{variant}: {'old default' if variant == old else 'shipped'}, {SIGNALS.get(variant, '?')}, {n} seeds"
+            label = f"{variant}: {role}, {SIGNALS.get(variant, '?')}, {n} seeds"
             ax.plot(band["cpu_minutes"], band["mean"], color=colour, marker=".", label=label)
             ax.fill_between(band["cpu_minutes"], band["low"], band["high"], color=colour, alpha=0.2)
         ax.axhline(level, color="black", linestyle="--", linewidth=1, label="greedy (layouts 1000-1029)")
@@ -222,7 +229,8 @@ def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str, 
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower right")
-    fig.suptitle("the old default (plain TD) beside the shipped one: mean over seeds, band = their range", fontsize=10)
+    fig.suptitle("the old default (plain TD), the shipped one and the gain head on rewards alone: "
+                 "mean over seeds, band = their range", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
