@@ -27,7 +27,7 @@ from main_report import load
 from sb3_pointcloud import stats
 from sb3_pointcloud.io import atomic_write
 
-SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward labels",
+SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "reward": "plain TD + reward labels",
            "peek": "TD + simulator labels (peek)", "peek_term": "TD + simulator labels (peek)",
            "nstep10_peek": "TD + simulator labels (peek)", "peek_term_f25": "TD + simulator labels (peek, 1 step in 4)",
            "peek_term_main": "TD + simulator labels (peek)", "peek_term_tf8": "TD + simulator labels (peek)",
@@ -39,7 +39,10 @@ SIGNALS = {"base": "plain TD", "term": "plain TD", "reward": "plain TD + reward 
            "peek_term_raster_split": "TD + simulator labels (peek)",
            "peek_term_raster_frontier": "TD + simulator labels (peek)", "peek_term_raster_g90": "TD + simulator labels (peek)",
            "peek_term_raster_c4": "TD + simulator labels (peek)", "term_raster_reward": "TD + reward labels (no simulator)"}
-DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)", "term": "time limits as terminals",
+DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
+               "base_rerun": "base retrained in session 21 at 167a600 with snapshots (the same config and seed; "
+                             "float paths changed since fd25bae, so another run)",
+               "term": "time limits as terminals",
                "peek": "gain head, peek labels", "peek_term": "gain head (peek labels) + time limits as terminals",
                "peek_term_main": "peek_term retrained: the protocol's main seeds of peek_term (results/peek_term_seeds)",
                "peek_term_f25": "peek_term with peek at a random 25 % of the steps",
@@ -197,7 +200,8 @@ def seed_band(curves: list[list[dict]], key: str) -> dict[str, np.ndarray]:
 
 
 # The old-beside-new figure's lines: the old default, the shipped one, and the gain head on rewards alone.
-OLD_NEW = {"base": ("old default", "#555555"), DEFAULT: ("shipped", "#d62728"),
+OLD_NEW = {"base": ("old default", "#555555"), "base_rerun": ("old default, rerun", "#aaaaaa"),
+           DEFAULT: ("shipped", "#d62728"),
            "term_raster_reward": ("no simulator labels", "#1f77b4")}
 
 
@@ -210,28 +214,34 @@ def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str) 
     from sb3_pointcloud.plots import _plt
 
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.2), dpi=110)
     panels = ((axes[0], "curve", "mean_reward", greedy_final, "masked evaluation during training (5 episodes)"),
               (axes[1], "area_curve", "area", greedy_auc, "area, snapshots on layouts 1000-1029"))
     for ax, field, key, level, ylabel in panels:
+        counts = []
         for variant, (role, colour) in OLD_NEW.items():
             if variant not in runs:
                 continue
             band = seed_band([runs[variant][s][field] for s in sorted(runs[variant])], key)
-            n = sum(1 for s in runs[variant].values() if s[field])
             if not len(band["steps"]):
                 continue
-            label = f"{variant}: {role}, {SIGNALS.get(variant, '?')}, {n} seeds"
-            ax.plot(band["cpu_minutes"], band["mean"], color=colour, marker=".", label=label)
+            counts.append(f"{variant} {sum(1 for s in runs[variant].values() if s[field])}")
+            ax.plot(band["cpu_minutes"], band["mean"], color=colour, marker=".",
+                    label=f"{variant}: {role} ({SIGNALS.get(variant, '?')})")
             ax.fill_between(band["cpu_minutes"], band["low"], band["high"], color=colour, alpha=0.2)
         ax.axhline(level, color="black", linestyle="--", linewidth=1, label="greedy (layouts 1000-1029)")
         ax.set_xlabel("training CPU minutes (user + system)")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
+        ax.set_title("seeds: " + ", ".join(counts), fontsize=8)
+    legend = {}  # one legend for both panels, below them
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=2, fontsize=7)
     fig.suptitle("the old default (plain TD), the shipped one and the gain head on rewards alone: "
                  "mean over seeds, band = their range", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.17, 1, 1))
     fig.savefig(path)
     plt.close(fig)
 

@@ -59,6 +59,9 @@ SearchCoverage-v0: &cpu
   # sees only its observation). aux_gain_coef: 0.0 gives plain TD, the paper's setting.
   # (4.0: the head reads a little better, Q does not follow; 7.7 / 5.3 points behind over 3 seeds,
   # results.md, "The gain head weighted 4x")
+  # aux_gain_labels 'reward' (the taken action's reward: no simulator labels, no peeks) is the
+  # candidate without privileged signals: 342.3 / 291.1 over 5 seeds, 5 points behind this, in
+  # ~10 % less CPU (results.md, "The gain head on rewards alone").
   aux_gain_coef: 1.0
   aux_gain_labels: 'peek'
   # raster_size=27: beside the point network, a bird's-eye grid of the points in the agent's
