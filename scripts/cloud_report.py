@@ -27,7 +27,7 @@ from main_report import load
 from sb3_pointcloud import stats
 from sb3_pointcloud.io import atomic_write
 
-SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "reward": "plain TD + reward labels",
+SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "reward": "TD + reward labels (no simulator)",
            "peek": "TD + simulator labels (peek)", "peek_term": "TD + simulator labels (peek)",
            "nstep10_peek": "TD + simulator labels (peek)", "peek_term_f25": "TD + simulator labels (peek, 1 step in 4)",
            "peek_term_main": "TD + simulator labels (peek)", "peek_term_tf8": "TD + simulator labels (peek)",
@@ -210,7 +210,7 @@ def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str) 
     that have runs), against training CPU minutes.
     Left: the training runs' own evaluations (5 episodes, points at the last step); right: the area
     of the snapshots played on layouts 1000-1029. A line is the mean over the seeds that have that
-    step, the band their range; the label says how many seeds."""
+    step, the band their range; each panel's title says how many seeds it has of each."""
     from sb3_pointcloud.plots import _plt
 
     plt = _plt()
