@@ -55,6 +55,8 @@ case "$variant" in
     peek_term_grid_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${GRID[@]}") ;;  # ... on the raster alone
     # + Q split into the gain head's first reward and the categorical head's return after it
     peek_term_raster_split) params=("${PEEK[@]}" "${TERM[@]}" aux_gain_split:True); net=("${RASTER[@]}") ;;
+    # 20-step returns (3 in the default), as data-efficient Rainbow uses
+    peek_term_raster_n20) params=(n_steps:20 "${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;
     # gamma 0.9: the near term weighs more, as the area under the curve does
     peek_term_raster_g90) params=("${PEEK[@]}" "${TERM[@]}" gamma:0.9); net=("${RASTER[@]}") ;;
     # the gain head's loss weighted 4x: the shared features are pushed harder to read what a move reveals

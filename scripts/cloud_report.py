@@ -38,7 +38,9 @@ SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "re
            "peek_term_grid_eg50": "TD + simulator labels (peek) + the greedy teacher in exploration",
            "peek_term_raster_split": "TD + simulator labels (peek)",
            "peek_term_raster_frontier": "TD + simulator labels (peek)", "peek_term_raster_g90": "TD + simulator labels (peek)",
-           "peek_term_raster_c4": "TD + simulator labels (peek)", "term_raster_reward": "TD + reward labels (no simulator)"}
+           "peek_term_raster_c4": "TD + simulator labels (peek)", "term_raster_reward": "TD + reward labels (no simulator)",
+           "peek_term_margin_fade": "TD + simulator labels (peek: gains and the greedy action)",
+           "peek_term_raster_n20": "TD + simulator labels (peek)"}
 DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "base_rerun": "base retrained in session 21 at 167a600 with snapshots (the same config and seed; "
                              "float paths changed since fd25bae, so another run)",
@@ -60,6 +62,9 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_raster_frontier": "the raster default + the frontier in the observation (frontier=True)",
                "peek_term_raster_g90": "the raster default with gamma 0.9 (0.95 in the default)",
                "peek_term_raster_c4": "the raster default with the gain head's loss weighted 4x (aux_gain_coef 4)",
+               "peek_term_margin_fade": "peek_term_margin with the margin faded out once the training evaluations "
+                                        "pass greedy's 327.9 (aux_margin_fade_score)",
+               "peek_term_raster_n20": "the raster default with 20-step returns (3 in the default)",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
 DEFAULT = "peek_term_raster"  # the shipped config since 1166daa
 
@@ -266,7 +271,8 @@ def plot_curves(runs: dict, greedy_level: float, path: str, area: bool = False) 
                "peek_term_raster_eg50": "#2ca02c", "peek_term_grid_eg50": "#98df8a",
                "peek_term_raster_split": "#ff9896", "peek_term_raster_frontier": "#1f77b4",
                "peek_term_raster_g90": "#d62728", "peek_term_raster_c4": "#9467bd",
-               "term_raster_reward": "#8c564b"}
+               "term_raster_reward": "#8c564b", "peek_term_margin_fade": "#f7b6d2",
+               "peek_term_raster_n20": "#17becf"}
     for variant, seeds in runs.items():
         for k, s in enumerate(sorted(seeds)):
             if area:
