@@ -55,6 +55,9 @@ case "$variant" in
     peek_term_grid_eg50) params=("${PEEK[@]}" "${TERM[@]}" explore_greedy:0.5); net=("${GRID[@]}") ;;  # ... on the raster alone
     # + Q split into the gain head's first reward and the categorical head's return after it
     peek_term_raster_split) params=("${PEEK[@]}" "${TERM[@]}" aux_gain_split:True); net=("${RASTER[@]}") ;;
+    # the raster default trained 50k steps (40k shipped): what the rest of the 30 CPU-minute budget buys
+    # (the variant fixes its step count; epsilon reaches 0 at 25k, half the run, as the YAML's fraction says)
+    peek_term_raster_50k) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}"); STEPS=50000 ;;
     # 20-step returns (3 in the default), as data-efficient Rainbow uses
     peek_term_raster_n20) params=(n_steps:20 "${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;
     # gamma 0.9: the near term weighs more, as the area under the curve does
