@@ -173,3 +173,19 @@ def rasterise(xy: th.Tensor, values: th.Tensor, mask: th.Tensor, size: int, exte
     flat = th.where(inside, flat, b * size * size)  # one spare row takes what falls outside
     out = values.new_zeros(b * size * size + 1, c).index_add_(0, flat.reshape(-1), values.reshape(b * n, c))
     return out[:-1].view(b, size, size, c).permute(0, 3, 1, 2)
+
+
+def to_pose_frame(points: th.Tensor, dx: float, dy: float, turns: int) -> th.Tensor:
+    """Agent-frame points (..., 3) as the frame of another pose sees them: one at (dx, dy) in
+    this frame, turned ``turns`` quarter turns counter-clockwise (the pose an action leads to).
+
+    The new frame's origin is that pose and its +x the pose's heading; z is unchanged.
+    """
+    if points.shape[-1] != 3:
+        raise ValueError(f"points must be (..., 3), got {tuple(points.shape)}")
+    if isinstance(turns, bool) or not isinstance(turns, int):
+        raise ValueError(f"turns must be a whole number of quarter turns, got {turns!r}")
+    x, y = points[..., 0] - dx, points[..., 1] - dy
+    for _ in range(turns % 4):  # the frame turns a quarter counter-clockwise: the coordinates turn clockwise
+        x, y = y, -x
+    return th.stack([x, y, points[..., 2]], dim=-1)

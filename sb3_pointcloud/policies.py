@@ -19,7 +19,7 @@ from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
 from .checks import check_bool, check_number
-from .extractor import NeighbourCache, PointCloudExtractor
+from .extractor import NeighbourCache, PointCloudExtractor, action_pose_changes
 
 DEFAULT_NET_ARCH = [256]
 
@@ -133,11 +133,19 @@ class C51Network(QNetwork):
     ``gain_split=True``: then the categorical head is the distribution of the return *after*
     the first reward, and the Q that acting reads is the gain head's expm1 (that reward) plus
     its expectation (Rainbow's ``aux_gain_split``).
+
+    ``gain_reader`` says what the gain head reads: ``"features"`` (the default), the shared
+    features, six outputs; ``"pose"``, the extractor's raster CNN on the cloud as seen from the
+    pose each action leads to (:meth:`PointCloudExtractor.raster_at_poses`), one shared output
+    per pose. It needs the raster branch and ``gain_pose_cell``, one grid cell in the
+    observation's normalised units (Rainbow fills it in from the env's ``grid_shape``).
     """
+
+    GAIN_READERS = ("features", "pose")
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
                  spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, gain_split: bool = False,
-                 **kwargs) -> None:
+                 gain_reader: str = "features", gain_pose_cell: float | None = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.dueling = dueling
         for name, value in (("aux_gain", aux_gain), ("gain_split", gain_split)):
@@ -145,7 +153,24 @@ class C51Network(QNetwork):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
         if gain_split and not aux_gain:
             raise ValueError("gain_split=True reads the gain head: build it with aux_gain=True")
+        if gain_reader not in self.GAIN_READERS:
+            raise ValueError(f"gain_reader must be one of {self.GAIN_READERS}, got {gain_reader!r}")
+        self.pose_changes = None
+        if gain_reader == "pose":
+            if not aux_gain:
+                raise ValueError("gain_reader='pose' is the gain head's reader: build it with aux_gain=True "
+                                 "(Rainbow: aux_gain_coef > 0)")
+            if getattr(self.features_extractor, "raster", None) is None:
+                raise ValueError("gain_reader='pose' reads the extractor's raster: use PointCloudExtractor with "
+                                 "raster_size > 0")
+            if gain_pose_cell is None:
+                raise ValueError("gain_reader='pose' needs gain_pose_cell, one grid cell in the observation's units "
+                                 "(1 / half the grid's longer side)")
+            self.pose_changes = action_pose_changes(gain_pose_cell)
+        elif gain_pose_cell is not None:
+            raise ValueError(f"gain_pose_cell is for gain_reader='pose', got gain_reader={gain_reader!r}")
         self.aux_gain, self.gain_split = aux_gain, gain_split
+        self.gain_reader, self.gain_pose_cell = gain_reader, gain_pose_cell
         check_number("n_atoms", n_atoms, 2, integer=True)
         check_number("v_min", v_min)
         check_number("v_max", v_max)
@@ -155,8 +180,12 @@ class C51Network(QNetwork):
         self.q_net = DuelingHead(self.features_dim, _check_discrete(self.action_space), n_atoms, self.net_arch,
                                  self.activation_fn, spectral_norm, dueling)
         self.register_buffer("support", th.linspace(self.v_min, self.v_max, n_atoms))  # (Z,)
-        self.gain_head = _stream(self.features_dim, self.net_arch, _check_discrete(self.action_space),
-                                 self.activation_fn, spectral=False) if aux_gain else None
+        if gain_reader == "pose":  # one reader for every pose: (B, A, raster_dim) -> (B, A, 1)
+            self.gain_head = _stream(self.features_extractor.raster.dim, self.net_arch, 1,
+                                     self.activation_fn, spectral=False)
+        else:
+            self.gain_head = _stream(self.features_dim, self.net_arch, _check_discrete(self.action_space),
+                                     self.activation_fn, spectral=False) if aux_gain else None
 
     def logits(self, obs: th.Tensor) -> th.Tensor:
         return self.q_net(self.extract_features(obs, self.features_extractor))  # (B, A, Z)
@@ -166,6 +195,9 @@ class C51Network(QNetwork):
         if self.gain_head is None:
             raise ValueError("this network has no gain head: build it with aux_gain=True")
         features = self.extract_features(obs, self.features_extractor)
+        if self.pose_changes is not None:
+            poses = self.features_extractor.raster_at_poses(obs.float(), self.pose_changes)  # (B, A, raster_dim)
+            return self.q_net(features), self.gain_head(poses).squeeze(-1)
         return self.q_net(features), self.gain_head(features)
 
     def expected(self, logits: th.Tensor, gains: th.Tensor | None = None) -> th.Tensor:
@@ -183,7 +215,16 @@ class C51Network(QNetwork):
         params = {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
                   "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
                   "aux_gain": self.aux_gain}
-        return {**params, "gain_split": True} if self.gain_split else params
+        return {**params, **_gain_options(self)}
+
+
+def _gain_options(obj) -> dict[str, Any]:
+    """The gain head's options that differ from the defaults: only those, so that a model saved
+    with them off holds the same data as before they existed."""
+    out = {"gain_split": True} if obj.gain_split else {}
+    if obj.gain_reader != "features":
+        out.update(gain_reader=obj.gain_reader, gain_pose_cell=obj.gain_pose_cell)
+    return out
 
 
 class NeighbourPolicyMixin:
@@ -259,9 +300,10 @@ class C51Policy(NeighbourPolicyMixin, DQNPolicy):
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
                  spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, gain_split: bool = False,
-                 **kwargs) -> None:
+                 gain_reader: str = "features", gain_pose_cell: float | None = None, **kwargs) -> None:
         self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, v_min, v_max, spectral_norm
         self.dueling, self.aux_gain, self.gain_split = dueling, aux_gain, gain_split
+        self.gain_reader, self.gain_pose_cell = gain_reader, gain_pose_cell
         super().__init__(*args, **_defaults(kwargs, spectral_norm=spectral_norm, dueling=dueling, aux_gain=aux_gain,
                                             gain_split=gain_split))
 
@@ -269,14 +311,14 @@ class C51Policy(NeighbourPolicyMixin, DQNPolicy):
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
         return C51Network(**net_args, n_atoms=self.n_atoms, v_min=self.v_min, v_max=self.v_max,
                           spectral_norm=self.spectral_norm, dueling=self.dueling, aux_gain=self.aux_gain,
-                          gain_split=self.gain_split).to(self.device)
+                          gain_split=self.gain_split, gain_reader=self.gain_reader,
+                          gain_pose_cell=self.gain_pose_cell).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         params = {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
                   "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
                   "aux_gain": self.aux_gain}
-        # Only when on, so that a model saved with it off holds the same data as before the switch.
-        return {**params, "gain_split": True} if self.gain_split else params
+        return {**params, **_gain_options(self)}
 
 
 class _GenericC51(C51Policy):

@@ -26,6 +26,8 @@ NET="n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], optimizer_kwargs=dict(e
 FE="arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True"
 POINTS=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE))")
 RASTER=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE, raster_size=27))")
+# ... with the gain head reading the raster as the pose each action leads to sees it (gain_reader='pose')
+POSE=("policy_kwargs:dict($NET, gain_reader='pose', features_extractor_kwargs=dict($FE, raster_size=27))")
 # ... or the raster alone (no point network: the grid's CNN beside the agent row's embedding)
 GRID=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE, raster_size=27, point_net=False))")
 net=("${POINTS[@]}")
@@ -58,6 +60,8 @@ case "$variant" in
     # the raster default trained 50k steps (40k shipped): what the rest of the 30 CPU-minute budget buys
     # (the variant fixes its step count; epsilon reaches 0 at 25k, half the run, as the YAML's fraction says)
     peek_term_raster_50k) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}"); STEPS=50000 ;;
+    # the gain head reads the grid from each action's next pose, one reader shared by the six (scripts/gain_probe.py)
+    peek_term_raster_pose) params=("${PEEK[@]}" "${TERM[@]}"); net=("${POSE[@]}") ;;
     # 20-step returns (3 in the default), as data-efficient Rainbow uses
     peek_term_raster_n20) params=(n_steps:20 "${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;
     # gamma 0.9: the near term weighs more, as the area under the curve does

@@ -40,7 +40,8 @@ SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "re
            "peek_term_raster_frontier": "TD + simulator labels (peek)", "peek_term_raster_g90": "TD + simulator labels (peek)",
            "peek_term_raster_c4": "TD + simulator labels (peek)", "term_raster_reward": "TD + reward labels (no simulator)",
            "peek_term_margin_fade": "TD + simulator labels (peek: gains and the greedy action)",
-           "peek_term_raster_n20": "TD + simulator labels (peek)", "peek_term_raster_50k": "TD + simulator labels (peek)"}
+           "peek_term_raster_n20": "TD + simulator labels (peek)", "peek_term_raster_50k": "TD + simulator labels (peek)",
+           "peek_term_raster_pose": "TD + simulator labels (peek)"}
 DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "base_rerun": "base retrained in session 21 at 167a600 with snapshots (the same config and seed; "
                              "float paths changed since fd25bae, so another run)",
@@ -66,6 +67,8 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                                         "pass greedy's 327.9 (aux_margin_fade_score)",
                "peek_term_raster_n20": "the raster default with 20-step returns (3 in the default)",
                "peek_term_raster_50k": "the raster default trained 50k env steps (40k shipped)",
+               "peek_term_raster_pose": "the raster default with the gain head reading the grid from the pose each "
+                                        "action leads to (gain_reader='pose')",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
 DEFAULT = "peek_term_raster"  # the shipped config since 1166daa
 
@@ -273,7 +276,8 @@ def plot_curves(runs: dict, greedy_level: float, path: str, area: bool = False) 
                "peek_term_raster_split": "#ff9896", "peek_term_raster_frontier": "#1f77b4",
                "peek_term_raster_g90": "#d62728", "peek_term_raster_c4": "#9467bd",
                "term_raster_reward": "#8c564b", "peek_term_margin_fade": "#f7b6d2",
-               "peek_term_raster_n20": "#17becf", "peek_term_raster_50k": "#ff7f0e"}
+               "peek_term_raster_n20": "#17becf", "peek_term_raster_50k": "#ff7f0e",
+               "peek_term_raster_pose": "#2ca02c"}
     for variant, seeds in runs.items():
         for k, s in enumerate(sorted(seeds)):
             if area:

@@ -69,6 +69,9 @@ from typing import Any, ClassVar
 import numpy as np
 import torch as th
 from stable_baselines3 import DQN
+from stable_baselines3.common.vec_env import VecEnv
+
+from search_coverage_envs.contract import scale
 
 from ..policies import C51CnnPolicy, C51MlpPolicy, C51MultiInputPolicy, C51Policy
 from .masked import MaskedAlgorithm
@@ -98,6 +101,16 @@ def categorical_projection(next_probs: th.Tensor, rewards: th.Tensor, dones: th.
     m.scatter_add_(1, lo, next_probs * w_lo)
     m.scatter_add_(1, hi, next_probs * w_hi)
     return m
+
+
+def _grid_cell(env) -> float | None:
+    """One grid cell in the observation's normalised units, from the env's ``grid_shape`` (a VecEnv's
+    first env, or a gym env through its wrappers); None where the env says nothing of it."""
+    try:
+        shape = env.get_attr("grid_shape")[0] if isinstance(env, VecEnv) else env.get_wrapper_attr("grid_shape")
+        return 1.0 / scale(tuple(shape))
+    except (AttributeError, TypeError, ValueError):
+        return None
 
 
 class Rainbow(MaskedAlgorithm, DQN):
@@ -173,6 +186,12 @@ class Rainbow(MaskedAlgorithm, DQN):
             policy_kwargs["aux_gain"] = True
         if aux_gain_split:
             policy_kwargs["gain_split"] = True
+        if policy_kwargs.get("gain_reader") == "pose" and policy_kwargs.get("gain_pose_cell") is None:
+            cell = _grid_cell(env)
+            if cell is None:
+                raise ValueError("gain_reader='pose' needs gain_pose_cell (one grid cell in the observation's units, "
+                                 f"1 / half the grid's longer side), and the env {env!r} has no grid_shape to take it from")
+            policy_kwargs["gain_pose_cell"] = cell
         if self.aux_gain_coef > 0 or self.aux_margin_coef > 0:
             kwargs["replay_buffer_kwargs"] = {**(kwargs.get("replay_buffer_kwargs") or {}), "gain_labels": aux_gain_labels}
         super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
