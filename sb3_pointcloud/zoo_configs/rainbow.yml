@@ -16,6 +16,9 @@ SearchCoverage-v0: &cpu
   # 6 points behind at step 100 over 3 seeds (results.md, "The split Q").
   # env_kwargs frontier (the map's unknown edge as points) stays off: level over 3 seeds
   # (results.md, "The frontier in the observation").
+  # policy_kwargs gain_reader='pose' (the gain head on the grid from each action's next pose)
+  # stays off: 11 / 33 points behind over 3 seeds, 34 CPU-min a seed (results.md, "What the
+  # observation shows of a move").
   n_timesteps: !!float 4e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
