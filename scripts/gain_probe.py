@@ -37,7 +37,7 @@ import torch as th
 from torch import nn
 
 from sb3_pointcloud.cli import agent_env_kwargs
-from sb3_pointcloud.evaluation import EpsilonGreedy, load_agent, run_agent
+from sb3_pointcloud.evaluation import EpsilonGreedy, GainFirst, load_agent, run_agent
 from sb3_pointcloud.experiment import make_env
 from sb3_pointcloud.extractor import EgoRaster, _to_agent_frame, action_pose_changes
 from sb3_pointcloud.io import atomic_write
@@ -95,21 +95,34 @@ class Reader(nn.Module):
 
 
 class ReaderAgent:
-    """A reader as an agent: its legal argmax, or (with ``agent``) GainFirst's rule on it."""
+    """A reader as an agent: its legal argmax every step (``alone``)."""
 
     accepts_action_masks = True
 
-    def __init__(self, reader: Reader, agent=None, threshold: float = 4.0):
-        self.reader, self.agent, self.threshold = reader, agent, threshold
+    def __init__(self, reader: Reader):
+        self.reader = reader
+
+    def predict_gains(self, observation) -> np.ndarray:
+        """(1, A) predicted points, as ``Rainbow.predict_gains``: what ``GainFirst`` reads."""
+        with th.no_grad():
+            return np.expm1(self.reader(th.as_tensor(observation[None])).numpy())
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True, action_masks=None):
         legal = np.asarray(action_masks, bool).reshape(-1)
-        with th.no_grad():
-            pred = np.expm1(self.reader(th.as_tensor(observation[None])).numpy()[0])
-        pred = np.where(legal, pred, -np.inf)
-        if self.agent is None or pred.max() >= self.threshold:
-            return np.int64(pred.argmax()), state
-        return self.agent.predict(observation, state, episode_start, deterministic, action_masks=legal)
+        return np.int64(np.where(legal, self.predict_gains(observation)[0], -np.inf).argmax()), state
+
+
+class ReaderFirst(ReaderAgent):
+    """The model's own play behind this reader: ``GainFirst``'s rule with the reader's gains."""
+
+    has_gain_head = True
+
+    def __init__(self, reader: Reader, model):
+        super().__init__(reader)
+        self.model = model
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True, action_masks=None):
+        return self.model.predict(observation, state, episode_start, deterministic, action_masks=action_masks)
 
 
 def play(agent, spec: str, seed: int, episodes: int, steps: int) -> dict:
@@ -198,7 +211,8 @@ def main() -> None:
             reader.eval()
             model = load_agent(args.agent, make_env("SearchCoverage-v0", agent_env_kwargs(args.agent, {}, args.steps),
                                                     args.steps))
-            for mode, agent in (("alone", ReaderAgent(reader)), ("first", ReaderAgent(reader, model, args.threshold))):
+            first = GainFirst(ReaderFirst(reader, model), args.threshold, 6)
+            for mode, agent in (("alone", ReaderAgent(reader)), ("first", first)):
                 rows[name][f"play_{mode}"] = play(agent, args.agent, args.play_seed, args.play_episodes, args.steps)
                 print(f"  plays {mode}: {rows[name][f'play_{mode}']}", flush=True)
     if args.out:
