@@ -70,6 +70,11 @@ case "$variant" in
     peek_term_raster_c4) params=(aux_gain_coef:4.0 "aux_gain_labels:'peek'" "${TERM[@]}"); net=("${RASTER[@]}") ;;
     # + the frontier: unobserved cells beside observed floor become points of their own class
     peek_term_raster_frontier) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}"); envkw=("${MEMORY[@]}" frontier:True) ;;
+    # an update every 2 env steps (4 in the default): twice the updates on the same data (the snapshots
+    # were still rising at 40k; half the updates, peek_term_tf8, lost area)
+    peek_term_raster_tf2) params=("${PEEK[@]}" "${TERM[@]}" train_freq:2); net=("${RASTER[@]}") ;;
+    # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
+    peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 params+=("${net[@]}")
