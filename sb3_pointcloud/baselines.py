@@ -15,10 +15,18 @@ public API: ``action_masks()``, ``peek(a)`` / ``peek_path(actions)`` (the oracle
   line of sight over the occupancy observed so far.
 - ``Lawnmower``: no oracle. A boustrophedon sweep of waypoints, each reached by BFS and
   faced along the sweep.
+- ``greedy-seen`` and ``lookahead-K-seen``: the same rules with the oracle's knowledge cut down
+  to what the observation shows. Their peeks go to a twin of the env whose scene holds the room
+  (the same in every layout of a scene) and only the objects of which the observation holds a
+  point; the twin follows the env's trajectory, so its map is the one those poses would have
+  built in that scene. Unseen targets bring nothing, unseen obstacles hide nothing. A reference
+  for an agent that only sees its observation: how much of greedy's lead rests on knowing where
+  the unseen targets are. The masks stay the env's.
 """
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 from collections import deque
@@ -60,15 +68,21 @@ class Baseline:
         return np.array(self.act(obs)), state
 
 
+def _greedy_action(mask: np.ndarray, peek) -> int:
+    legal = np.flatnonzero(mask)
+    rewards = np.array([peek(int(a)) for a in legal])
+    return int(legal[int(np.argmax(rewards))])  # argmax: the first, lowest index, of ties
+
+
 class GreedyOracle(Baseline):
     name = "greedy"
 
+    def _oracle(self, obs):
+        """``name -> attribute`` of what answers ``peek`` / ``peek_path`` / ``pose``: the env."""
+        return lambda name: _attr(self.env, name)
+
     def act(self, obs):
-        mask = env_masks(self.env)
-        peek = _attr(self.env, "peek")
-        legal = np.flatnonzero(mask)
-        rewards = np.array([peek(int(a)) for a in legal])
-        return int(legal[int(np.argmax(rewards))])  # argmax: the first, lowest index, of ties
+        return _greedy_action(env_masks(self.env), self._oracle(obs)("peek"))
 
 
 class RandomLegal(Baseline):
@@ -85,7 +99,7 @@ class RandomLegal(Baseline):
 LOOKAHEAD_MAX_DEPTH = 4  # 6^k action sequences per step: 1,296 at k = 4, minutes per episode
 
 
-class Lookahead(Baseline):
+class Lookahead(GreedyOracle):
     def __init__(self, env, k: int = 2) -> None:
         super().__init__(env)
         if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= LOOKAHEAD_MAX_DEPTH:
@@ -96,8 +110,8 @@ class Lookahead(Baseline):
 
     def act(self, obs):
         mask = env_masks(self.env)
-        peek_path = _attr(self.env, "peek_path")
-        start = _attr(self.env, "pose")
+        oracle = self._oracle(obs)
+        peek_path, start = oracle("peek_path"), oracle("pose")
         best, best_key = None, None
         for seq in itertools.product(range(6), repeat=self.k):
             if not mask[seq[0]]:
@@ -116,8 +130,80 @@ class Lookahead(Baseline):
             if best_key is None or key > best_key:
                 best, best_key = seq[0], key
         if best is None:  # every legal path revisits: fall back to greedy
-            return GreedyOracle(self.env).act(obs)
+            return _greedy_action(mask, oracle("peek"))
         return int(best)
+
+
+class SeenScene:
+    """A twin of ``env`` whose layout holds only the objects the observation shows a point of.
+
+    ``sync(obs)`` names those objects (each target or obstacle point goes to the nearest object of
+    its class in ``env.layout``), rebuilds the twin when the set grows (``reset(options=...)`` with
+    those objects and the episode's first pose, then the env's trajectory stepped again) and
+    otherwise steps the twin along the poses it has not followed yet.
+    """
+
+    def __init__(self, env) -> None:
+        self.env = env
+        self.twin = copy.deepcopy(env.unwrapped)
+        self.reset()
+
+    def reset(self) -> None:
+        self.seen: tuple | None = None
+
+    def seen_objects(self, obs) -> tuple[np.ndarray, np.ndarray]:
+        """Indices into the layout's targets and obstacles of which ``obs`` holds a point."""
+        layout = _attr(self.env, "layout")
+        xyz, cls = ObsLayout.of_space(self.env.observation_space).world_points(obs, _attr(self.env, "grid_shape"))
+        out = []
+        for cells, cid in ((layout.targets, TARGET), (layout.obstacles, OBSTACLE)):
+            pts = xyz[cls == cid, :2]
+            if len(cells) == 0 or len(pts) == 0:
+                out.append(np.zeros(0, np.int64))
+                continue
+            d = np.linalg.norm(pts[:, None, :] - (cells[None, :, :] + 0.5), axis=2)
+            out.append(np.unique(d.argmin(1)))
+        return out[0], out[1]
+
+    def sync(self, obs):
+        """The twin, on the env's pose and trajectory, holding what ``obs`` shows."""
+        layout = _attr(self.env, "layout")
+        traj = list(_attr(self.env, "trajectory"))
+        t_idx, o_idx = self.seen_objects(obs)
+        seen = (tuple(t_idx.tolist()), tuple(o_idx.tolist()))
+        twin = self.twin
+        if seen != self.seen or twin.layout is None or twin.trajectory != traj[: len(twin.trajectory)]:
+            twin.reset(options={"targets": layout.targets[t_idx], "obstacles": layout.obstacles[o_idx],
+                                "pose": tuple(int(v) for v in traj[0])})
+            self.seen = seen
+        for prev, pose in zip(traj[len(twin.trajectory) - 1 :], traj[len(twin.trajectory) :]):
+            action = next(a for a in range(6) if next_pose(prev, a) == pose)
+            twin.step(action)
+        return twin
+
+
+class _SeenOracle:
+    """Mixin: the oracle's calls go to a ``SeenScene`` twin instead of the env."""
+
+    def __init__(self, env, *args) -> None:
+        super().__init__(env, *args)
+        self.scene = SeenScene(env)
+        self.name = f"{self.name}-seen"
+
+    def reset(self) -> None:
+        self.scene.reset()
+
+    def _oracle(self, obs):
+        twin = self.scene.sync(obs)
+        return lambda name: getattr(twin, name)
+
+
+class GreedySeen(_SeenOracle, GreedyOracle):
+    """Greedy on the objects the observation shows (see ``SeenScene``)."""
+
+
+class LookaheadSeen(_SeenOracle, Lookahead):
+    """Look-ahead on the objects the observation shows (see ``SeenScene``)."""
 
 
 class _Navigator(Baseline):
@@ -302,15 +388,22 @@ BASELINES = {"greedy": GreedyOracle, "random": RandomLegal, "frontier": Frontier
 
 
 def make_baseline(name: str, env, seed: int = 0) -> Baseline:
-    """``greedy``, ``random``, ``frontier``, ``lawnmower`` or ``lookahead-K``."""
+    """``greedy``, ``random``, ``frontier``, ``lawnmower``, ``lookahead-K``, ``greedy-seen`` or
+    ``lookahead-K-seen``."""
+    if name == "greedy-seen":
+        return GreedySeen(env)
     if name.startswith("lookahead-"):
+        depth, seen = name.split("-", 1)[1], False
+        if depth.endswith("-seen"):
+            depth, seen = depth[: -len("-seen")], True
         try:
-            k = int(name.split("-", 1)[1])
+            k = int(depth)
         except ValueError:
             raise ValueError(f"baseline {name!r}: lookahead needs an integer depth, e.g. lookahead-2") from None
-        return Lookahead(env, k)
+        return LookaheadSeen(env, k) if seen else Lookahead(env, k)
     if name == "random":
         return RandomLegal(env, seed)
     if name not in BASELINES:
-        raise ValueError(f"unknown baseline {name!r}; choose from {sorted(BASELINES)} or lookahead-K")
+        raise ValueError(f"unknown baseline {name!r}; choose from {sorted(BASELINES)}, greedy-seen, lookahead-K "
+                         "or lookahead-K-seen")
     return BASELINES[name](env)

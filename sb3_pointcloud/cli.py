@@ -153,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="the paper's protocol: N episodes x T steps per agent")
     e.add_argument("--agents", nargs="+", required=True,
-                   help="greedy random frontier lawnmower lookahead-K, or model .zip files")
+                   help="greedy random frontier lawnmower lookahead-K greedy-seen lookahead-K-seen, or model .zip files")
     e.add_argument("--env", default="SearchCoverage-v0")
     e.add_argument("--env-kwargs", nargs="*", default=[], help="key:value pairs, as in the zoo")
     e.add_argument("--episodes", type=int, default=100)
@@ -181,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("record-episode", help="trajectory.png, episode.gif and cloud.ply of one episode")
     r.add_argument("--agent", default="greedy",
-                   help="a baseline (greedy random frontier lawnmower lookahead-K) or a model .zip; a model "
+                   help="a baseline (greedy random frontier lawnmower lookahead-K greedy-seen lookahead-K-seen) or a model .zip; a model "
                         "plays masked and deterministic, with the memory options it was trained with")
     r.add_argument("--env", default="SearchCoverage-v0")
     r.add_argument("--env-kwargs", nargs="*", default=[], help="key:value pairs, as in the zoo")
