@@ -75,6 +75,9 @@ case "$variant" in
     peek_term_raster_tf2) params=("${PEEK[@]}" "${TERM[@]}" train_freq:2); net=("${RASTER[@]}") ;;
     # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
     peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
+    # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and
+    # the objects the observation shows); the gain head learns its two-step values ('seen2' labels)
+    peek_term_raster_seen2_margin) params=(aux_gain_coef:1.0 "aux_gain_labels:'seen2'" aux_margin_coef:1.0 "${TERM[@]}"); net=("${RASTER[@]}") ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 params+=("${net[@]}")

@@ -21,7 +21,13 @@ Five switches reach past plain TD, all off by default:
   same features as the Q head. ``aux_gain_labels="peek"``: g_a is the env's ``peek(a)`` for
   all six actions, asked at every rollout step (simulator-only labels, training only; 0 for
   an illegal action); ``"reward"``: the reward of the action taken, which every transition has.
-  ``aux_gain_peek_fraction`` < 1 asks ``peek`` at only that fraction of the rollout steps,
+  ``"seen"``: the twin's ``peek(a)`` of ``baselines.SeenScene``, the room holding only the
+  objects the observation shows a point of (greedy-seen's gains: a function of what the agent
+  sees, given the room); ``"seen2"``: for each first action a, the best two-step total
+  ``max_b peek_path([a, b])`` on that twin (lookahead-2-seen's value of a). Both are
+  simulator-only labels too (the simulator's ray caster on the known room), need a
+  DummyVecEnv, and put a teacher the observation can follow behind the margin loss and
+  ``explore_greedy``. ``aux_gain_peek_fraction`` < 1 asks ``peek`` at only that fraction of the rollout steps,
   drawn at random (a generator of its own, seeded from ``seed``); the other transitions carry
   no gain label. The six scans per step are a large part of a training step's cost on a CPU.
   The deployed policy acts on Q alone and sees only its observation either way.
@@ -113,6 +119,10 @@ def _grid_cell(env) -> float | None:
         return None
 
 
+GAIN_LABEL_SOURCES = ("peek", "reward", "seen", "seen2")
+SIX_LABELS = ("peek", "seen", "seen2")  # six labels a rollout step: a teacher's argmax to follow
+
+
 class Rainbow(MaskedAlgorithm, DQN):
     """The paper's agent, with collision-free exploration (see :mod:`.masked`)."""
 
@@ -141,8 +151,9 @@ class Rainbow(MaskedAlgorithm, DQN):
         if isinstance(aux_gain_coef, bool) or not isinstance(aux_gain_coef, (int, float)) \
                 or not np.isfinite(aux_gain_coef) or aux_gain_coef < 0:
             raise ValueError(f"aux_gain_coef must be a finite number >= 0, got {aux_gain_coef!r}")
-        if aux_gain_labels not in ("peek", "reward"):
-            raise ValueError(f"aux_gain_labels must be 'peek' or 'reward', got {aux_gain_labels!r}")
+        if aux_gain_labels not in GAIN_LABEL_SOURCES:
+            raise ValueError(f"aux_gain_labels must be 'peek' or 'reward' (or 'seen' / 'seen2', the seen twin's), "
+                             f"got {aux_gain_labels!r}")
         if isinstance(aux_gain_peek_fraction, bool) or not isinstance(aux_gain_peek_fraction, (int, float)) \
                 or not 0 < aux_gain_peek_fraction <= 1:
             raise ValueError(f"aux_gain_peek_fraction must be a number in (0, 1], got {aux_gain_peek_fraction!r}")
@@ -161,17 +172,20 @@ class Rainbow(MaskedAlgorithm, DQN):
         if isinstance(explore_greedy, bool) or not isinstance(explore_greedy, (int, float)) \
                 or not 0 <= explore_greedy <= 1:
             raise ValueError(f"explore_greedy must be a number in [0, 1], got {explore_greedy!r}")
-        if explore_greedy > 0 and aux_gain_labels != "peek":
-            raise ValueError(f"explore_greedy > 0 needs aux_gain_labels='peek' (the teacher's action is the argmax of "
-                             f"the peeked gains), got aux_gain_labels={aux_gain_labels!r}")
-        if aux_margin_coef > 0 and aux_gain_labels != "peek":
-            raise ValueError(f"aux_margin_coef > 0 needs aux_gain_labels='peek' (the teacher's action is the argmax of "
-                             f"the peeked gains), got aux_gain_labels={aux_gain_labels!r}")
+        if explore_greedy > 0 and aux_gain_labels == "reward":
+            raise ValueError(f"explore_greedy > 0 needs aux_gain_labels='peek' (or 'seen' / 'seen2': six labels a "
+                             f"step, the teacher's action their argmax), got aux_gain_labels={aux_gain_labels!r}")
+        if aux_margin_coef > 0 and aux_gain_labels == "reward":
+            raise ValueError(f"aux_margin_coef > 0 needs aux_gain_labels='peek' (or 'seen' / 'seen2': six labels a "
+                             f"step, the teacher's action their argmax), got aux_gain_labels={aux_gain_labels!r}")
         if not isinstance(aux_gain_split, bool):
             raise ValueError(f"aux_gain_split must be True or False, got {aux_gain_split!r}")
         if aux_gain_split and not aux_gain_coef > 0:
             raise ValueError("aux_gain_split=True splits Q into the gain head's first reward and the rest: it needs "
                              f"the gain head (aux_gain_coef > 0), got aux_gain_coef={aux_gain_coef!r}")
+        if aux_gain_split and aux_gain_labels == "seen2":
+            raise ValueError("aux_gain_split=True reads the gain head as the first reward; aux_gain_labels='seen2' "
+                             "labels two steps")
         if aux_gain_split and aux_margin_coef > 0:
             raise ValueError("aux_gain_split=True with aux_margin_coef > 0 is not supported: the margin loss reads "
                              "the categorical head's expectation alone")
@@ -193,7 +207,7 @@ class Rainbow(MaskedAlgorithm, DQN):
                                  f"1 / half the grid's longer side), and the env {env!r} has no grid_shape to take it from")
             policy_kwargs["gain_pose_cell"] = cell
         if self.aux_gain_coef > 0 or self.aux_margin_coef > 0:
-            kwargs["replay_buffer_kwargs"] = {**(kwargs.get("replay_buffer_kwargs") or {}), "gain_labels": aux_gain_labels}
+            kwargs["replay_buffer_kwargs"] = {**(kwargs.get("replay_buffer_kwargs") or {}), "gain_labels": "reward" if aux_gain_labels == "reward" else "peek"}
         super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
                          learning_starts=learning_starts, batch_size=batch_size, gamma=gamma, train_freq=train_freq,
                          target_update_interval=target_update_interval,
@@ -226,7 +240,7 @@ class Rainbow(MaskedAlgorithm, DQN):
         return np.expm1(head.float().cpu().numpy())
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_peek_rng", "_teacher_rng", "_step_gains"]
+        return [*super()._excluded_save_params(), "_peek_rng", "_teacher_rng", "_step_gains", "_seen_scenes"]
 
     def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1):
         self._step_gains = None
@@ -257,7 +271,7 @@ class Rainbow(MaskedAlgorithm, DQN):
     @property
     def _uses_peek(self) -> bool:
         """Whether rollout steps ask the env's ``peek`` for labels (the gain head or the margin loss)."""
-        return self.aux_gain_labels == "peek" and (self.aux_gain_coef > 0 or self.margin_weight > 0)
+        return self.aux_gain_labels in SIX_LABELS and (self.aux_gain_coef > 0 or self.margin_weight > 0)
 
     def _peek_now(self) -> bool:
         """Whether this rollout step gets peek labels (always at a fraction of 1, drawing nothing)."""
@@ -268,12 +282,36 @@ class Rainbow(MaskedAlgorithm, DQN):
         return bool(self._peek_rng.random() < self.aux_gain_peek_fraction)
 
     def _peek_gains(self) -> np.ndarray:
-        """(n_envs, A): the reward each action would bring now (the env's ``peek``), 0 where illegal."""
+        """(n_envs, A): the reward each action would bring now (the env's ``peek``; with 'seen' /
+        'seen2' labels, the seen twin's one- or two-step value), 0 where illegal."""
         if not self.env.has_attr("peek"):
-            raise TypeError("aux_gain_labels='peek' needs an env with peek(action) (SearchCoverageEnv); "
-                            "use aux_gain_labels='reward' for others")
-        gains = np.stack([self.env.env_method("peek", a) for a in range(int(self.action_space.n))], axis=1)
+            raise TypeError(f"aux_gain_labels={self.aux_gain_labels!r} needs an env with peek(action) "
+                            "(SearchCoverageEnv); use aux_gain_labels='reward' for others")
+        n_act = int(self.action_space.n)
+        if self.aux_gain_labels in ("seen", "seen2"):
+            gains = np.array([self._seen_values(k, obs) for k, obs in enumerate(self._last_obs)], dtype=np.float64)
+        else:
+            gains = np.stack([self.env.env_method("peek", a) for a in range(n_act)], axis=1)
         return np.where(self._env_masks(), gains, 0.0).astype(np.float32)
+
+    def _seen_values(self, index: int, obs: np.ndarray) -> list[float]:
+        """The six labels of env ``index`` from its ``SeenScene`` twin (kept in step with its obs)."""
+        scenes = getattr(self, "_seen_scenes", None)
+        if scenes is None:  # built lazily, and again after a load: the twins are not saved
+            venv = self.env
+            while not hasattr(venv, "envs") and hasattr(venv, "venv"):
+                venv = venv.venv
+            if not hasattr(venv, "envs"):
+                raise TypeError(f"aux_gain_labels={self.aux_gain_labels!r} keeps a twin of each env in this process: "
+                                f"it needs a DummyVecEnv, got {type(venv).__name__}")
+            from ..baselines import SeenScene
+
+            scenes = self._seen_scenes = [SeenScene(e) for e in venv.envs]
+        twin = scenes[index].sync(obs)
+        n_act = int(self.action_space.n)
+        if self.aux_gain_labels == "seen":
+            return [twin.peek(a) for a in range(n_act)]
+        return [max(twin.peek_path([a, b]) for b in range(n_act)) for a in range(n_act)]
 
     def on_evaluation(self, mean_reward: float) -> None:
         """Told each evaluation's mean return (by ``MaskedEvalCallback``): the first that reaches

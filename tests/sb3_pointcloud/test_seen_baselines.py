@@ -122,3 +122,59 @@ def test_names_and_legality():
                 obs, _, term, trunc, _ = env.step(a)
                 if term or trunc:
                     break
+
+
+# ------------------------------------------------------------------ seen labels for Rainbow
+def _hand_twin(env, obs):
+    """An independent twin: a fresh env on the cells of the observation's target points (floor:
+    no matching against the layout), stepped along the env's trajectory (the open room has no
+    obstacles)."""
+    from search_coverage_envs.contract import next_pose
+
+    cells = np.unique(np.floor(_points(env, obs, TARGET)).astype(int), axis=0).reshape(-1, 2)
+    twin = SearchCoverageEnv(**{**KW, "max_episode_steps": None})
+    twin.reset(options={"targets": cells, "pose": env.trajectory[0]})
+    for prev, pose in zip(env.trajectory, env.trajectory[1:]):
+        twin.step(next(a for a in range(6) if next_pose(prev, a) == pose))
+    return twin
+
+
+@pytest.mark.parametrize("labels", ["seen", "seen2"])
+def test_seen_labels_are_the_hand_built_twins_one_and_two_step_gains(labels):
+    import copy
+
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_pointcloud import CollisionFreeWrapper, Rainbow
+    from sb3_pointcloud.presets import TINY_EXTRACTOR
+
+    venv = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**KW)), n_envs=1, seed=0)
+    model = Rainbow("PointCloudPolicy", venv, aux_gain_coef=1.0, aux_gain_labels=labels, aux_margin_coef=1.0,
+                    learning_starts=30, buffer_size=500, batch_size=8, seed=0,
+                    policy_kwargs={"features_extractor_kwargs": TINY_EXTRACTOR, "net_arch": [16], "n_atoms": 11})
+    model.learn(70)  # through an episode's end (40 steps): the twin is rebuilt for the next layout
+    env = venv.envs[0]
+    base = env.unwrapped
+    rng = np.random.default_rng(0)
+    for _ in range(14):  # and through the next episode's end (step 80)
+        obs = model._last_obs[0]
+        got = model._peek_gains()[0]
+        twin = _hand_twin(base, obs)
+        mask = base.action_masks()
+        for a in range(6):
+            if not mask[a]:
+                assert got[a] == 0
+                continue
+            if labels == "seen":
+                want = twin.peek(a)
+            else:  # two steps by stepping copies of the twin, not by peek_path
+                want = 0.0
+                for b in range(6):
+                    c = copy.deepcopy(twin)
+                    _, r1, term, _, _ = c.step(a)
+                    total = r1 + (0.0 if term else c.step(b)[1])
+                    want = max(want, total)
+            assert got[a] == pytest.approx(want), (a, got, want)
+        a = int(rng.choice(np.flatnonzero(mask)))
+        model._last_obs, *_ = venv.step(np.array([a]))
+    assert model.replay_buffer.gains[: model.replay_buffer.pos].max() > 0
