@@ -207,7 +207,8 @@ class Rainbow(MaskedAlgorithm, DQN):
                                  f"1 / half the grid's longer side), and the env {env!r} has no grid_shape to take it from")
             policy_kwargs["gain_pose_cell"] = cell
         if self.aux_gain_coef > 0 or self.aux_margin_coef > 0:
-            kwargs["replay_buffer_kwargs"] = {**(kwargs.get("replay_buffer_kwargs") or {}), "gain_labels": "reward" if aux_gain_labels == "reward" else "peek"}
+            stored = "reward" if aux_gain_labels == "reward" else "peek"  # the buffer: one label or six a step
+            kwargs["replay_buffer_kwargs"] = {**(kwargs.get("replay_buffer_kwargs") or {}), "gain_labels": stored}
         super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
                          learning_starts=learning_starts, batch_size=batch_size, gamma=gamma, train_freq=train_freq,
                          target_update_interval=target_update_interval,
