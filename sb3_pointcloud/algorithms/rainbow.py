@@ -152,8 +152,8 @@ class Rainbow(MaskedAlgorithm, DQN):
                 or not np.isfinite(aux_gain_coef) or aux_gain_coef < 0:
             raise ValueError(f"aux_gain_coef must be a finite number >= 0, got {aux_gain_coef!r}")
         if aux_gain_labels not in GAIN_LABEL_SOURCES:
-            raise ValueError(f"aux_gain_labels must be 'peek' or 'reward' (or 'seen' / 'seen2', the seen twin's), "
-                             f"got {aux_gain_labels!r}")
+            raise ValueError(f"aux_gain_labels must be 'peek' or 'reward', got {aux_gain_labels!r} "
+                             "('seen' and 'seen2', the seen twin's labels, are the other two)")
         if isinstance(aux_gain_peek_fraction, bool) or not isinstance(aux_gain_peek_fraction, (int, float)) \
                 or not 0 < aux_gain_peek_fraction <= 1:
             raise ValueError(f"aux_gain_peek_fraction must be a number in (0, 1], got {aux_gain_peek_fraction!r}")
