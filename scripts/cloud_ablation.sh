@@ -78,6 +78,9 @@ case "$variant" in
     # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and
     # the objects the observation shows); the gain head learns its two-step values ('seen2' labels)
     peek_term_raster_seen2_margin) params=(aux_gain_coef:1.0 "aux_gain_labels:'seen2'" aux_margin_coef:1.0 "${TERM[@]}"); net=("${RASTER[@]}") ;;
+    # ... with the margin faded out once the training evaluations pass greedy's 327.9 (the margin lifted the first
+    # 10 steps and cost the last 50: the teacher early, TD late)
+    peek_term_raster_seen2_margin_fade) params=(aux_gain_coef:1.0 "aux_gain_labels:'seen2'" aux_margin_coef:1.0 aux_margin_fade_score:327.9 "${TERM[@]}"); net=("${RASTER[@]}") ;;
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 params+=("${net[@]}")

@@ -44,7 +44,9 @@ SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "re
            "peek_term_raster_pose": "TD + simulator labels (peek)",
            "peek_term_raster_tf2": "TD + simulator labels (peek)", "peek_term_raster_lr5": "TD + simulator labels (peek)",
            "peek_term_raster_seen2_margin": "TD + simulator labels (the seen twin's two-step values; lookahead-2-seen's "
-                                            "action as the margin's teacher)"}
+                                            "action as the margin's teacher)",
+           "peek_term_raster_seen2_margin_fade": "TD + simulator labels (the seen twin's two-step values; "
+                                                 "lookahead-2-seen's action as the margin's teacher, faded out)"}
 DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "base_rerun": "base retrained in session 21 at 167a600 with snapshots (the same config and seed; "
                              "float paths changed since fd25bae, so another run)",
@@ -77,6 +79,8 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_raster_seen2_margin": "the raster default with the gain head on lookahead-2-seen's two-step "
                                                 "values and DQfD's margin toward its action (aux_gain_labels='seen2', "
                                                 "aux_margin_coef 1)",
+               "peek_term_raster_seen2_margin_fade": "peek_term_raster_seen2_margin with the margin faded out once the "
+                                                     "training evaluations pass greedy's 327.9 (aux_margin_fade_score)",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
 DEFAULT = "peek_term_raster"  # the shipped config since 1166daa
 
@@ -286,7 +290,8 @@ def plot_curves(runs: dict, greedy_level: float, path: str, area: bool = False) 
                "term_raster_reward": "#8c564b", "peek_term_margin_fade": "#f7b6d2",
                "peek_term_raster_n20": "#17becf", "peek_term_raster_50k": "#ff7f0e",
                "peek_term_raster_pose": "#2ca02c", "peek_term_raster_tf2": "#e377c2",
-               "peek_term_raster_lr5": "#8c564b", "peek_term_raster_seen2_margin": "#d62728"}
+               "peek_term_raster_lr5": "#8c564b", "peek_term_raster_seen2_margin": "#d62728",
+               "peek_term_raster_seen2_margin_fade": "#ff9896"}
     for variant, seeds in runs.items():
         for k, s in enumerate(sorted(seeds)):
             if area:
