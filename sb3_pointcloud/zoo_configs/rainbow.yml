@@ -65,6 +65,9 @@ SearchCoverage-v0: &cpu
   # aux_gain_labels 'reward' (the taken action's reward: no simulator labels, no peeks) is the
   # candidate without privileged signals: 342.3 / 291.1 over 5 seeds, 5 points behind this, in
   # ~10 % less CPU (results.md, "The gain head on rewards alone").
+  # aux_gain_labels 'seen2' with aux_margin_coef 1 (lookahead-2-seen, the look-ahead on what the
+  # observation shows, as the teacher) stays off: +14 at step 5, -11 at step 100, the area level
+  # over 3 seeds, faded or not, in 25 % more CPU (results.md, "The seen twin as the teacher").
   aux_gain_coef: 1.0
   aux_gain_labels: 'peek'
   # raster_size=27: beside the point network, a bird's-eye grid of the points in the agent's
