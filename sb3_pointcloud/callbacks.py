@@ -11,6 +11,9 @@ its replay buffer agree:
     python -m sb3_pointcloud train ... -i logs/rainbow/SearchCoverage-v0_1/checkpoint/model.zip
 
 MaskedEvalCallback / MaskedTrialEvalCallback: the zoo's evaluation callbacks, with masks.
+
+WeightAverage: exponential moving averages of the policy's weights over the gradient updates
+(Polyak averaging), saved beside the final model as other models to deploy; training is untouched.
 """
 
 from __future__ import annotations
@@ -21,12 +24,22 @@ import os
 import shutil
 import time
 
+import torch as th
 from rl_zoo3.callbacks import TrialEvalCallback
 from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
 from stable_baselines3.common.callbacks import BaseCallback
 
 from .io import atomic_write
 from .masks import is_masking_supported
+
+
+def _run_folder(callback: BaseCallback) -> str:
+    """The run's folder: where the zoo's Monitor writes ``0.monitor.csv``, else the logger's."""
+    try:
+        writer = callback.training_env.get_attr("results_writer")[0]
+        return os.path.dirname(writer.file_handler.name)
+    except (AttributeError, IndexError):
+        return callback.model.logger.get_dir() or "."
 
 
 class ResumableCheckpoint(BaseCallback):
@@ -43,15 +56,7 @@ class ResumableCheckpoint(BaseCallback):
         self.save_freq, self.name, self.save_path = save_freq, name, save_path
 
     def _folder(self) -> str:
-        if self.save_path:
-            return self.save_path
-        # The zoo's Monitor writes <run folder>/0.monitor.csv: put the checkpoint beside it.
-        try:
-            writer = self.training_env.get_attr("results_writer")[0]
-            log_dir = os.path.dirname(writer.file_handler.name)
-        except (AttributeError, IndexError):
-            log_dir = self.model.logger.get_dir() or "."
-        return os.path.join(log_dir, "checkpoint")
+        return self.save_path or os.path.join(_run_folder(self), "checkpoint")
 
     def _init_callback(self) -> None:
         self._due = False
@@ -149,3 +154,79 @@ class MaskedEvalCallback(MaskableEvalCallback):
 
 class MaskedTrialEvalCallback(TrialEvalCallback, MaskedEvalCallback):
     """The zoo's Optuna ``TrialEvalCallback`` (report + prune) over the masked evaluation."""
+
+
+class WeightAverage(BaseCallback):
+    """Exponential moving averages of the policy's weights, saved as models of their own.
+
+    After every gradient update each average moves toward the policy's parameters,
+    ``avg = decay * avg + (1 - decay) * w`` (k updates between two env steps count as k), from
+    the first update on (the average starts at that update's weights). At the end of training
+    each is saved beside the run's final model as ``weight_average_<decay>.zip``: the same model
+    with the averaged parameters (buffers, e.g. the spectral norm's power-iteration vectors, are
+    the final model's). The policy that trains, and so the run, is exactly the run without this
+    callback: no random draw, no change to the weights. A resumed run starts its averages again
+    at its first update (they are not in the checkpoint).
+
+        callback: [{'sb3_pointcloud.callbacks.WeightAverage': {'decays': [0.999, 0.9997]}}]
+
+    :param decays: one or more decays in (0, 1): 1 / (1 - decay) updates is the average's horizon
+    :param save_path: the folder to save into; default: the run's folder (beside ``0.monitor.csv``)
+    """
+
+    def __init__(self, decays=(0.999,), save_path: str | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        decays = [decays] if isinstance(decays, (int, float)) else list(decays)
+        if not decays or any(isinstance(d, bool) or not isinstance(d, (int, float)) or not 0 < d < 1 for d in decays):
+            raise ValueError(f"decays must be one or more numbers in (0, 1), got {decays!r}")
+        self.decays, self.save_path = [float(d) for d in decays], save_path
+        self.averages: dict[float, dict[str, th.Tensor]] = {}
+        self._updates = 0
+        self.paths: dict[float, str] = {}
+
+    def _params(self) -> dict[str, th.Tensor]:
+        return {k: v.detach() for k, v in self.model.policy.named_parameters()}
+
+    def _init_callback(self) -> None:
+        self._updates = int(getattr(self.model, "_n_updates", 0))
+        self.averages = {}
+
+    def _on_step(self) -> bool:
+        self._update()
+        return True
+
+    def _update(self) -> None:
+        n = int(getattr(self.model, "_n_updates", 0))
+        k, self._updates = n - self._updates, n
+        if k <= 0:
+            return
+        with th.no_grad():
+            for d in self.decays:
+                avg = self.averages.get(d)
+                if avg is None:  # the first update: the average starts at its weights
+                    self.averages[d] = {name: w.clone() for name, w in self._params().items()}
+                    continue
+                keep = d ** k
+                for name, w in self._params().items():
+                    avg[name].mul_(keep).add_(w, alpha=1.0 - keep)
+
+    def _on_training_end(self) -> None:
+        self._update()
+        if not self.averages:
+            return
+        folder = self.save_path or _run_folder(self)
+        os.makedirs(folder, exist_ok=True)
+        policy = self.model.policy
+        own = {k: v.detach().clone() for k, v in policy.state_dict().items()}
+        try:
+            for d, avg in self.averages.items():
+                policy.load_state_dict({**own, **avg})
+                path = os.path.join(folder, f"weight_average_{d:g}.zip")
+                tmp = f"{path[:-4]}.tmp.zip"
+                self.model.save(tmp)
+                os.replace(tmp, path)
+                self.paths[d] = path
+                if self.verbose:
+                    print(f"weight average (decay {d:g}) over {self._updates} updates: {path}")
+        finally:
+            policy.load_state_dict(own)  # the final model stays the policy that trained

@@ -9,11 +9,15 @@
 # Every SNAPSHOT_FREQ env steps (5000, the training evaluations' period; 0: none) the model is saved
 # (the zoo's --save-freq), and after training each snapshot is played on the same layouts
 # (scripts/area_curve.py -> area_curve.json: the area against CPU minutes, for cloud_report.py).
+# WEIGHT_AVERAGE="0.998 0.999" adds callbacks.WeightAverage with those decays (the training is the
+# same run): each average of the weights is saved beside the final model and played on the same
+# layouts into <out>/eval_wa<decay>/, a paired comparison with the final model's eval/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 STEPS=${STEPS:-40000}
 SNAPSHOT_FREQ=${SNAPSHOT_FREQ:-5000}
+WEIGHT_AVERAGE=${WEIGHT_AVERAGE:-}
 variant=$1; seed=$2
 # Every variant sets both switches and the network itself, so that it means the same whatever the
 # YAML's default is (plain TD until 5b8fa7e, peek_term until 1166daa, peek_term_raster since).
@@ -84,6 +88,9 @@ case "$variant" in
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 params+=("${net[@]}")
+if [ -n "$WEIGHT_AVERAGE" ]; then  # the YAML's checkpoint callback, repeated: -params replaces the list
+    params+=("callback:[{'sb3_pointcloud.callbacks.ResumableCheckpoint': {'save_freq': 10000}}, {'sb3_pointcloud.callbacks.WeightAverage': {'decays': [${WEIGHT_AVERAGE// /, }]}}]")
+fi
 run=logs/cloud_ablation/$variant/seed$seed
 out=results/cloud_ablation/$variant/seed$seed
 # The zoo writes each process's run to a new folder (_1, then _2 for a resumed one ...): the
@@ -115,6 +122,15 @@ if [ ! -f "$out/eval/summary.json" ]; then
     OMP_NUM_THREADS=1 $PY -m sb3_pointcloud evaluate --agents "$run.zip" --seed 1000 --episodes 30 --steps 100 \
         --out "$out/eval" --no-progress
 fi
+for d in $WEIGHT_AVERAGE; do
+    wa=$(latest "weight_average_$d.zip" || true)
+    if [ -z "$wa" ]; then echo "no weight_average_$d.zip under $run (a resumed run saves its own)" >&2; continue; fi
+    if [ ! -f "$out/eval_wa$d/summary.json" ]; then
+        cp "$wa" "$run-wa$d.zip"
+        OMP_NUM_THREADS=1 $PY -m sb3_pointcloud evaluate --agents "$run-wa$d.zip" --seed 1000 --episodes 30 --steps 100 \
+            --out "$out/eval_wa$d" --no-progress
+    fi
+done
 if [ "$SNAPSHOT_FREQ" -gt 0 ]; then  # resumable: snapshots already played are skipped
     OMP_NUM_THREADS=1 $PY scripts/area_curve.py "$run" "$out" --no-progress
 fi
