@@ -52,6 +52,9 @@ case "$variant" in
     peek_term_n10) params=(n_steps:10 "${PEEK[@]}" "${TERM[@]}") ;;     # the default with 10-step returns
     # + a bird's-eye grid of the points in the agent's frame, read by a small CNN beside the point network
     peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;  # the default since 1166daa
+    # the default's config again, in its own folders: another training run on today's machine (float paths differ
+    # between CPUs), e.g. with WEIGHT_AVERAGE for the averages' paired comparison
+    peek_term_raster_rerun) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;
     term_raster) params=(aux_gain_coef:0.0 "${TERM[@]}"); net=("${RASTER[@]}") ;;  # its plain-TD row
     # ... with the gain head on the taken action's reward: no simulator labels, no peeks
     term_raster_reward) params=(aux_gain_coef:1.0 "aux_gain_labels:'reward'" "${TERM[@]}"); net=("${RASTER[@]}") ;;
