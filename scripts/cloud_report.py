@@ -8,7 +8,9 @@ Reads ``<variant>/seed<S>/eval/episodes.csv`` (plain play: masked, deterministic
 and ``evaluations_cpu.json`` (the training run's own masked evaluations, 5 episodes each, against
 its process CPU time), ``area_curve.json`` where a run's snapshots were played on the layouts
 (``scripts/area_curve.py``: the CPU minutes to greedy's area, and ``area_curve.png``), and
-``baselines/episodes.csv``. ``old_new_curve.png`` puts the old default (``base``, plain TD) beside
+``baselines/episodes.csv``. A second table gives each variant's points at a few steps against greedy's (where
+the area is won or lost), a third each run's weight averages (``eval_wa<decay>/``, cloud_ablation.sh's
+WEIGHT_AVERAGE) beside its final model, paired. ``old_new_curve.png`` puts the old default (``base``, plain TD) beside
 the shipped one over their seeds (and the gain head on rewards alone): the training evaluations and the snapshots' area against CPU minutes,
 the mean over seeds with their range.
 """
@@ -83,6 +85,7 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                                                      "training evaluations pass greedy's 327.9 (aux_margin_fade_score)",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
 DEFAULT = "peek_term_raster"  # the shipped config since 1166daa
+STEPS = (1, 2, 3, 5, 10, 20, 30, 50, 70, 100)  # the step table's columns
 
 
 def cpu_seconds(path: str) -> float:
@@ -102,8 +105,11 @@ def collect(root: str) -> dict:
         curve = json.load(open(curve_path)) if os.path.exists(curve_path) else []
         area_path = os.path.join(seed_dir, "area_curve.json")  # scripts/area_curve.py: snapshots played here
         area_curve = json.load(open(area_path)) if os.path.exists(area_path) else []
+        averages = {}  # decay -> the weight average's play (cloud_ablation.sh's WEIGHT_AVERAGE)
+        for wa in sorted(glob.glob(os.path.join(seed_dir, "eval_wa*", "episodes.csv"))):
+            (averages[os.path.basename(os.path.dirname(wa))[len("eval_wa"):]],) = load(os.path.dirname(wa)).values()
         out.setdefault(variant, {})[seed] = {**run, "cpu_s": cpu_seconds(os.path.join(seed_dir, "cpu.txt")),
-                                             "curve": curve, "area_curve": area_curve}
+                                             "curve": curve, "area_curve": area_curve, "averages": averages}
     return out
 
 
@@ -191,6 +197,7 @@ def main() -> int:
             f"{'' if vs_default is None else f'{vs_default[0]:.2f} / {vs_default[1]:.2f}'} | {fmt(cpu)} | "
             f"{', '.join('never' if r is None else f'{r:.1f}' for r in reach)} | "
             f"{'' if all(r is None for r in to_area) else ', '.join(_minutes(r) for r in to_area)} |")
+    lines += ["", step_table(runs, greedy, la2), "", average_table(runs)]
     text = "\n".join(lines) + "\n"
     print(text)
     atomic_write(os.path.join(a.root, "report.md"), lambda f: f.write(text))
@@ -202,6 +209,52 @@ def main() -> int:
         plot_old_new(runs, float(greedy["final"].mean()), float(greedy["auc"].mean()),
                      os.path.join(a.root, "old_new_curve.png"))
     return 0
+
+
+def step_table(runs: dict, greedy: dict, la2: dict) -> str:
+    """Points at a few steps (the mean over seeds and layouts), each with its difference from
+    greedy's: where a variant's area is won or lost."""
+    head = " | ".join(f"step {t}" for t in STEPS)
+    rows = ["Points at step t (the mean over seeds and layouts; in brackets, minus greedy's).", "",
+            f"| variant | seeds | {head} |", "|---|---|" + "---|" * len(STEPS)]
+    g = greedy["points"].mean(0)
+    for name, pts in (("greedy", greedy["points"]), ("lookahead-2", la2["points"])):
+        rows.append(f"| {name} | | " + " | ".join(f"{pts.mean(0)[t]:.1f}" for t in STEPS) + " |")
+    for variant in sorted(runs, key=lambda v: list(DESCRIPTION).index(v) if v in DESCRIPTION else 99):
+        m = np.mean([runs[variant][s]["points"].mean(0) for s in runs[variant]], axis=0)
+        rows.append(f"| {variant} | {len(runs[variant])} | " + " | ".join(f"{m[t]:.1f} ({m[t] - g[t]:+.1f})" for t in STEPS)
+                    + " |")
+    return "\n".join(rows)
+
+
+def average_table(runs: dict) -> str:
+    """Each run with weight averages: the final model's step 100 / area beside each average's, and
+    the mean difference over those runs (paired: the same run, the same layouts)."""
+    decays = sorted({d for seeds in runs.values() for r in seeds.values() for d in r["averages"]}, key=float)
+    if not decays:
+        return ""
+    rows = ["The weight averages (callbacks.WeightAverage) beside each run's final model, step 100 / area on the "
+            "same layouts.", "", "| run | final model | " + " | ".join(f"average, decay {d}" for d in decays) + " |",
+            "|---|---|" + "---|" * len(decays)]
+    diffs = {d: [] for d in decays}
+    for variant in sorted(runs):
+        for seed, r in sorted(runs[variant].items()):
+            if not r["averages"]:
+                continue
+            cells = []
+            for d in decays:
+                a = r["averages"].get(d)
+                if a is None:
+                    cells.append("")
+                    continue
+                diffs[d].append((a["final"].mean() - r["final"].mean(), a["auc"].mean() - r["auc"].mean()))
+                cells.append(f"{a['final'].mean():.1f} / {a['auc'].mean():.1f}")
+            rows.append(f"| {variant} seed {seed} | {r['final'].mean():.1f} / {r['auc'].mean():.1f} | " + " | ".join(cells)
+                        + " |")
+    rows.append("| mean difference (average - final) | | " + " | ".join(
+        f"{np.mean([x for x, _ in diffs[d]]):+.1f} / {np.mean([y for _, y in diffs[d]]):+.1f} over {len(diffs[d])}"
+        for d in decays) + " |")
+    return "\n".join(rows)
 
 
 def seed_band(curves: list[list[dict]], key: str) -> dict[str, np.ndarray]:

@@ -28,7 +28,7 @@ from sb3_pointcloud.io import atomic_write
 
 
 def load(path: str) -> dict[str, dict[str, np.ndarray]]:
-    """agent -> {"final": (episodes,), "auc": (episodes,)} from episodes.csv."""
+    """agent -> {"final": (episodes,), "auc": (episodes,), "points": (episodes, T + 1)} from episodes.csv."""
     pts: dict[str, dict[int, dict[int, float]]] = {}
     with open(os.path.join(path, "episodes.csv")) as f:
         for r in csv.DictReader(f):
@@ -37,7 +37,7 @@ def load(path: str) -> dict[str, dict[str, np.ndarray]]:
     for agent, eps in pts.items():
         rows = [np.array([steps[t] for t in sorted(steps)]) for _, steps in sorted(eps.items())]
         m = np.stack(rows)  # (episodes, T + 1)
-        out[agent] = {"final": m[:, -1], "auc": m[:, 1:].mean(axis=1)}
+        out[agent] = {"final": m[:, -1], "auc": m[:, 1:].mean(axis=1), "points": m}
     return out
 
 

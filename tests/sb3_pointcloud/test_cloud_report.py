@@ -67,3 +67,34 @@ def test_snapshot_names(script):
     assert area.snapshot_steps("logs/x/snapshots/model_20000.zip") == 20000
     assert area.snapshot_steps("logs/x/model_20000.zip") is None  # model_<N> only inside snapshots/
     assert area.snapshot_steps("logs/x/best_model.zip") is None
+
+
+def _play(final, auc):
+    return {"final": np.array(final, float), "auc": np.array(auc, float)}
+
+
+def test_average_table_pairs_each_average_with_its_own_run(script):
+    report = script("cloud_report")
+    runs = {"v": {0: {**_play([340, 350], [290, 300]), "averages": {"0.999": _play([346, 354], [296, 302])}},
+                  1: {**_play([330, 330], [280, 280]), "averages": {"0.999": _play([326, 330], [276, 276]),
+                                                                    "0.9995": _play([340, 340], [290, 290])}},
+                  2: {**_play([300, 300], [250, 250]), "averages": {}}}}  # no averages: not a row
+    table = report.average_table(runs)
+    assert "| v seed 0 | 345.0 / 295.0 | 350.0 / 299.0 |  |" in table
+    assert "| v seed 2 |" not in table
+    # decay 0.999: (+5, +4) and (-2, -4) -> (+1.5, +0.0) over 2; decay 0.9995: (+10, +10) over 1
+    assert table.splitlines()[-1] == ("| mean difference (average - final) | | +1.5 / +0.0 over 2 | "
+                                      "+10.0 / +10.0 over 1 |")
+    assert report.average_table({"v": {0: {**_play([1], [1]), "averages": {}}}}) == ""
+
+
+def test_step_table_reads_the_mean_curve_against_greedy(script):
+    report = script("cloud_report")
+    t = np.arange(101, dtype=float)
+    greedy = {"points": np.stack([2 * t, 2 * t])}  # 2 points a step
+    la2 = {"points": np.stack([3 * t])}
+    runs = {"v": {0: {"points": np.stack([t, t])}, 1: {"points": np.stack([3 * t, 3 * t])}}}  # mean: 2 t
+    table = report.step_table(runs, greedy, la2)
+    row = next(line for line in table.splitlines() if line.startswith("| v |"))
+    assert "| 2.0 (+0.0) | 4.0 (+0.0) |" in row and row.endswith("200.0 (+0.0) |")
+    assert next(line for line in table.splitlines() if line.startswith("| lookahead-2 |")).endswith("| 300.0 |")
