@@ -170,19 +170,28 @@ class WeightAverage(BaseCallback):
 
         callback: [{'sb3_pointcloud.callbacks.WeightAverage': {'decays': [0.999, 0.9997]}}]
 
+    With ``deploy`` = one of the decays, that average also becomes the model's weights when
+    training ends, so the model that ``learn`` returns (and the zoo saves as the run's final
+    model) is the average; the last weights that trained are saved as ``weight_online.zip``.
+
     :param decays: one or more decays in (0, 1): 1 / (1 - decay) updates is the average's horizon
+    :param deploy: None, or the decay whose average the model keeps at the end
     :param save_path: the folder to save into; default: the run's folder (beside ``0.monitor.csv``)
     """
 
-    def __init__(self, decays=(0.999,), save_path: str | None = None, verbose: int = 0) -> None:
+    def __init__(self, decays=(0.999,), deploy: float | None = None, save_path: str | None = None,
+                 verbose: int = 0) -> None:
         super().__init__(verbose)
         decays = [decays] if isinstance(decays, (int, float)) else list(decays)
         if not decays or any(isinstance(d, bool) or not isinstance(d, (int, float)) or not 0 < d < 1 for d in decays):
             raise ValueError(f"decays must be one or more numbers in (0, 1), got {decays!r}")
         self.decays, self.save_path = [float(d) for d in decays], save_path
+        if deploy is not None and (isinstance(deploy, bool) or deploy not in self.decays):
+            raise ValueError(f"deploy must be None or one of decays {self.decays}, got {deploy!r}")
+        self.deploy = None if deploy is None else float(deploy)
         self.averages: dict[float, dict[str, th.Tensor]] = {}
         self._updates = 0
-        self.paths: dict[float, str] = {}
+        self.paths: dict = {}  # decay (or 'online') -> the file saved
 
     def _params(self) -> dict[str, th.Tensor]:
         return {k: v.detach() for k, v in self.model.policy.named_parameters()}
@@ -221,12 +230,17 @@ class WeightAverage(BaseCallback):
         try:
             for d, avg in self.averages.items():
                 policy.load_state_dict({**own, **avg})
-                path = os.path.join(folder, f"weight_average_{d:g}.zip")
-                tmp = f"{path[:-4]}.tmp.zip"
-                self.model.save(tmp)
-                os.replace(tmp, path)
-                self.paths[d] = path
+                self.paths[d] = self._save(os.path.join(folder, f"weight_average_{d:g}.zip"))
                 if self.verbose:
-                    print(f"weight average (decay {d:g}) over {self._updates} updates: {path}")
+                    print(f"weight average (decay {d:g}) over {self._updates} updates: {self.paths[d]}")
         finally:
-            policy.load_state_dict(own)  # the final model stays the policy that trained
+            policy.load_state_dict(own)  # the final model stays the policy that trained ...
+        if self.deploy is not None:  # ... unless an average is to be deployed
+            self.paths["online"] = self._save(os.path.join(folder, "weight_online.zip"))
+            policy.load_state_dict({**own, **self.averages[self.deploy]})
+
+    def _save(self, path: str) -> str:
+        tmp = f"{path[:-4]}.tmp.zip"
+        self.model.save(tmp)
+        os.replace(tmp, path)
+        return path

@@ -85,3 +85,25 @@ def test_no_update_no_file(tmp_path):
 def test_bad_decays_are_refused_by_name(decays):
     with pytest.raises(ValueError, match="decays must be one or more numbers in"):
         WeightAverage(decays=decays)
+
+
+def test_deploy_leaves_the_average_in_the_model_and_saves_the_online_weights(tmp_path):
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        wa = WeightAverage(decays=[0.5, 0.9], deploy=0.9, save_path=str(tmp_path))
+        model = _train([wa])
+        plain = _train([])
+    finally:
+        th.set_num_threads(threads)
+    average = dict(load_model(str(tmp_path / "weight_average_0.9.zip")).policy.named_parameters())
+    online = dict(load_model(str(tmp_path / "weight_online.zip")).policy.named_parameters())
+    for k, v in model.policy.named_parameters():
+        assert th.equal(v, average[k]), k  # the model learn() returns is the deployed average
+        assert th.equal(online[k], dict(plain.policy.named_parameters())[k]), k  # the weights that trained
+
+
+@pytest.mark.parametrize("deploy", [0.95, True])
+def test_deploy_must_be_one_of_the_decays(deploy):
+    with pytest.raises(ValueError, match="deploy must be None or one of decays"):
+        WeightAverage(decays=[0.9], deploy=deploy)
