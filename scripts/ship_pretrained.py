@@ -3,8 +3,8 @@
     python scripts/ship_pretrained.py logs/main_seeds/seed1/rainbow/SearchCoverage-v0_1 \
         --algo rainbow --env SearchCoverage-v0
 
-gives ``pretrained/<algo>/<env>_1/<env>.zip`` (the final model; SB3's zip holds no replay
-buffer) and ``pretrained/<algo>/<env>_1/<env>/{config.yml,args.yml}``, which ``enjoy -f
+gives ``pretrained/<algo>/<env>_1/<env>.zip`` (the final model, or the run's file named by
+``--model``, e.g. a ``callbacks.WeightAverage`` average; SB3's zip holds no replay buffer) and ``pretrained/<algo>/<env>_1/<env>/{config.yml,args.yml}``, which ``enjoy -f
 pretrained`` reads. Nothing else of the run is copied. The model is inference-only: the Adam
 moments in ``policy.optimizer.pth`` are dropped (their parameter groups stay, so SB3's exact-match
 load still works and a further ``learn`` starts Adam afresh), which halves the file.
@@ -42,8 +42,10 @@ def main() -> int:
     p.add_argument("--algo", default="rainbow")
     p.add_argument("--env", default="SearchCoverage-v0")
     p.add_argument("--out", default="pretrained")
+    p.add_argument("--model", default=None,
+                   help="the run's model file to ship (default: <env>.zip, the final model; e.g. weight_average_0.998.zip)")
     a = p.parse_args()
-    model = os.path.join(a.run, f"{a.env}.zip")
+    model = os.path.join(a.run, a.model or f"{a.env}.zip")
     stats = os.path.join(a.run, a.env)
     for path in (model, os.path.join(stats, "config.yml"), os.path.join(stats, "args.yml")):
         if not os.path.isfile(path):
