@@ -108,9 +108,31 @@ def collect(root: str) -> dict:
         averages = {}  # decay -> the weight average's play (cloud_ablation.sh's WEIGHT_AVERAGE)
         for wa in sorted(glob.glob(os.path.join(seed_dir, "eval_wa*", "episodes.csv"))):
             (averages[os.path.basename(os.path.dirname(wa))[len("eval_wa"):]],) = load(os.path.dirname(wa)).values()
-        out.setdefault(variant, {})[seed] = {**run, "cpu_s": cpu_seconds(os.path.join(seed_dir, "cpu.txt")),
-                                             "curve": curve, "area_curve": area_curve, "averages": averages}
+        cpu_s = cpu_seconds(os.path.join(seed_dir, "cpu.txt"))
+        out.setdefault(variant, {})[seed] = {**run, "cpu_s": cpu_s, "curve": curve, "area_curve": area_curve,
+                                             "averages": averages}
+        for decay, play in averages.items():  # each average is also a row of its own: the same training
+            out.setdefault(f"{variant}{WA}{decay}", {})[seed] = {**play, "cpu_s": cpu_s, "curve": curve, "area_curve": [],
+                                                                "averages": {}}
     return out
+
+
+WA = "+wa"  # a weight average's row: <variant>+wa<decay>
+
+
+def _base(variant: str) -> str:
+    return variant.split(WA)[0]
+
+
+def describe(variant: str) -> str:
+    if WA not in variant:
+        return DESCRIPTION.get(variant, "")
+    decay = variant.split(WA)[1]
+    return f"{DESCRIPTION.get(_base(variant), _base(variant))}, played by its weight average (decay {decay}, callbacks.WeightAverage)"
+
+
+def row_order(variant: str) -> tuple[int, str]:
+    return (list(DESCRIPTION).index(_base(variant)) if _base(variant) in DESCRIPTION else 99, variant)
 
 
 def _against(runs: dict, ref: str, variant: str, finals: np.ndarray, aucs: np.ndarray,
@@ -168,7 +190,7 @@ def main() -> int:
         "CPU min per seed | CPU min to greedy's level (training evals) | CPU min to greedy's area (snapshots) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for variant in sorted(runs, key=lambda v: list(DESCRIPTION).index(v) if v in DESCRIPTION else 99):
+    for variant in sorted(runs, key=row_order):
         seeds = runs[variant]
         order = sorted(seeds)
         finals = np.stack([seeds[s]["final"] for s in order])  # (runs, layouts)
@@ -190,7 +212,7 @@ def main() -> int:
                            "cpu_minutes_to_greedy_area": [round(r, 1) if isinstance(r, float) else r for r in to_area]}
         fmt = lambda xs: ", ".join(f"{x:.1f}" for x in xs)  # noqa: E731
         lines.append(
-            f"| {variant}: {DESCRIPTION.get(variant, '')} | {SIGNALS.get(variant, '?')} | {len(order)} | "
+            f"| {variant}: {describe(variant)} | {SIGNALS.get(_base(variant), '?')} | {len(order)} | "
             f"{fmt(finals.mean(1))} | {finals.mean():.1f} | {iqm[0]:.1f} [{iqm[1]:.1f}, {iqm[2]:.1f}] | "
             f"{fmt(aucs.mean(1))} | {aucs.mean():.1f} | {poi_f:.2f} / {poi_a:.2f} | "
             f"{'' if vs_base is None else f'{vs_base[0]:.2f} / {vs_base[1]:.2f}'} | "
@@ -220,7 +242,7 @@ def step_table(runs: dict, greedy: dict, la2: dict) -> str:
     g = greedy["points"].mean(0)
     for name, pts in (("greedy", greedy["points"]), ("lookahead-2", la2["points"])):
         rows.append(f"| {name} | | " + " | ".join(f"{pts.mean(0)[t]:.1f}" for t in STEPS) + " |")
-    for variant in sorted(runs, key=lambda v: list(DESCRIPTION).index(v) if v in DESCRIPTION else 99):
+    for variant in sorted(runs, key=row_order):
         m = np.mean([runs[variant][s]["points"].mean(0) for s in runs[variant]], axis=0)
         rows.append(f"| {variant} | {len(runs[variant])} | " + " | ".join(f"{m[t]:.1f} ({m[t] - g[t]:+.1f})" for t in STEPS)
                     + " |")
@@ -301,7 +323,7 @@ def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str) 
                 continue
             counts.append(f"{variant} {sum(1 for s in runs[variant].values() if s[field])}")
             ax.plot(band["cpu_minutes"], band["mean"], color=colour, marker=".",
-                    label=f"{variant}: {role} ({SIGNALS.get(variant, '?')})")
+                    label=f"{variant}: {role} ({SIGNALS.get(_base(variant), '?')})")
             ax.fill_between(band["cpu_minutes"], band["low"], band["high"], color=colour, alpha=0.2)
         ax.axhline(level, color="black", linestyle="--", linewidth=1, label="greedy (layouts 1000-1029)")
         ax.set_xlabel("training CPU minutes (user + system)")
