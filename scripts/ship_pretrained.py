@@ -6,8 +6,9 @@
 gives ``pretrained/<algo>/<env>_1/<env>.zip`` (the final model, or the run's file named by
 ``--model``, e.g. a ``callbacks.WeightAverage`` average; SB3's zip holds no replay buffer)
 and ``pretrained/<algo>/<env>_1/<env>/{config.yml,args.yml}``, which ``enjoy -f pretrained``
-reads. Nothing else of the run is copied. The model is inference-only: the Adam moments in ``policy.optimizer.pth`` are dropped (their parameter groups stay, so SB3's exact-match
-load still works and a further ``learn`` starts Adam afresh), which halves the file.
+reads. Nothing else of the run is copied. The model is inference-only: the Adam moments in
+``policy.optimizer.pth`` are dropped (their parameter groups stay, so SB3's exact-match load
+still works and a further ``learn`` starts Adam afresh), which halves the file.
 """
 
 from __future__ import annotations
