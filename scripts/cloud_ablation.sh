@@ -91,8 +91,13 @@ case "$variant" in
     *) echo "unknown variant $variant" >&2; exit 2 ;;
 esac
 params+=("${net[@]}")
-if [ -n "$WEIGHT_AVERAGE" ]; then  # the YAML's checkpoint callback, repeated: -params replaces the list
-    params+=("callback:[{'sb3_pointcloud.callbacks.ResumableCheckpoint': {'save_freq': 10000}}, {'sb3_pointcloud.callbacks.WeightAverage': {'decays': [${WEIGHT_AVERAGE// /, }]}}]")
+# The callbacks are set here too (-params replaces the YAML's list), so that a variant's final model is the
+# weights that trained whatever the YAML deploys: the checkpoint, and WEIGHT_AVERAGE's averages beside it.
+CKPT="{'sb3_pointcloud.callbacks.ResumableCheckpoint': {'save_freq': 10000}}"
+if [ -n "$WEIGHT_AVERAGE" ]; then
+    params+=("callback:[$CKPT, {'sb3_pointcloud.callbacks.WeightAverage': {'decays': [${WEIGHT_AVERAGE// /, }]}}]")
+else
+    params+=("callback:[$CKPT]")
 fi
 run=logs/cloud_ablation/$variant/seed$seed
 out=results/cloud_ablation/$variant/seed$seed
