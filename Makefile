@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: setup test bench train clean
 
-STEPS ?= 40000
+STEPS ?= 50000
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)

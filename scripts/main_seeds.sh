@@ -3,11 +3,11 @@
 # once per seed, one thread each, resumable (a killed seed resumes from its checkpoint). The CPU
 # time of each process (user, system, wall seconds; /usr/bin/time) is appended to
 # results/main_seeds/training/seed<S>/cpu.txt, with the training evaluations' CPU curve beside it.
-#   STEPS=40000 bash scripts/main_seeds.sh 0 1 2   # logs in logs/main_seeds/seed<S>/rainbow/SearchCoverage-v0_1
+#   STEPS=50000 bash scripts/main_seeds.sh 0 1 2   # logs in logs/main_seeds/seed<S>/rainbow/SearchCoverage-v0_1
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
-STEPS=${STEPS:-40000}
+STEPS=${STEPS:-50000}
 for seed in "$@"; do
     run=logs/main_seeds/seed$seed
     if [ -f "$run/rainbow/SearchCoverage-v0_1/SearchCoverage-v0.zip" ]; then

@@ -6,6 +6,9 @@
 # README), the paper's exploration and Rainbow settings scaled to a CPU budget.
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
+  # 50k steps with the weights averaged for deployment (WeightAverage below): 350.5 / area 301.0 on
+  # layouts 1000-1029 over 5 seeds, the final weights without the average 346.3 / 297.6, the same
+  # config at 40k steps 347.2 / 296.4 (results.md, "Longer training and averaged weights").
   # 40k steps with the gain head, time-limit terminals and the raster branch: 347.2 / area
   # 296.4 on layouts 1000-1029 over 5 seeds (without the raster 341.6 / 288.5 over 4; plain TD,
   # aux_gain_coef 0, 327.6 / 257.2 over 3), in 38-42 CPU-minutes a seed with 5 runs on a 2-core
@@ -19,7 +22,7 @@ SearchCoverage-v0: &cpu
   # policy_kwargs gain_reader='pose' (the gain head on the grid from each action's next pose)
   # stays off: 11 / 33 points behind over 3 seeds, 34 CPU-min a seed (results.md, "What the
   # observation shows of a move").
-  n_timesteps: !!float 4e4
+  n_timesteps: !!float 5e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
   # episode length, which gym.make's max_episode_steps does not pass to the env). The zoo
@@ -32,9 +35,14 @@ SearchCoverage-v0: &cpu
   env_wrapper:
     - sb3_pointcloud.wrappers.CollisionFreeWrapper:
         on_illegal: collide  # the zoo's EvalCallback predicts without masks
-  callback:  # model + replay buffer, atomically, for -i after a kill
-    - sb3_pointcloud.callbacks.ResumableCheckpoint:
+  callback:
+    - sb3_pointcloud.callbacks.ResumableCheckpoint:  # model + replay buffer, atomically, for -i after a kill
         save_freq: 10000
+    # The final model is the weights' moving average over the last ~500 updates (2k env steps); the
+    # weights that trained are saved beside it as weight_online.zip. Training is unchanged.
+    - sb3_pointcloud.callbacks.WeightAverage:
+        decays: [0.998]
+        deploy: 0.998
   learning_rate: !!float 2.5e-4
   buffer_size: 100000
   learning_starts: 5000
@@ -74,13 +82,19 @@ SearchCoverage-v0: &cpu
   # frame (27 x 27 cells over the whole scene) read by a small CNN (docs/network.md).
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
 
-SearchCoverage-Clutter-v0: *cpu
+# The other scenes keep what they were measured with: 40k steps, the final weights (no average).
+SearchCoverage-Clutter-v0: &scene
+  <<: *cpu
+  n_timesteps: !!float 4e4
+  callback:
+    - sb3_pointcloud.callbacks.ResumableCheckpoint:
+        save_freq: 10000
 
 # MultiRoom, 3 seeds at 40k steps: 511.4 / area 355.5 on the protocol, level with frontier
 # (523.7 / 354.4), behind lookahead-2's area (377.8): results.md, "The baselines on the other scenes".
 # The frontier observation (env_kwargs frontier: true) there: 504.5 / 352.8 over 3 seeds, level; off.
 SearchCoverage-MultiRoom-v0:
-  <<: *cpu
+  <<: *scene
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
 
 # The paper's baseline-study preset: 20,000 episodes x 65 steps, epsilon 1 -> 0 over 200k
