@@ -2,7 +2,7 @@
 - - - algo
     - rainbow
   - - conf_file
-    - /work/exp15/sb3_pointcloud/zoo_configs/rainbow.yml
+    - /work/exp25b/sb3_pointcloud/zoo_configs/rainbow.yml
   - - device
     - auto
   - - env
@@ -20,6 +20,13 @@
   - - hyperparams
     - aux_gain_coef: 1.0
       aux_gain_labels: peek
+      callback:
+      - sb3_pointcloud.callbacks.ResumableCheckpoint:
+          save_freq: 10000
+      - sb3_pointcloud.callbacks.WeightAverage:
+          decays:
+          - 0.998
+          - 0.9995
       policy_kwargs:
         features_extractor_kwargs:
           arch: Cs32h4
@@ -44,7 +51,7 @@
         handle_timeout_termination: false
         side_fraction: 0.0
   - - log_folder
-    - logs/cloud_ablation/peek_term_raster/seed1
+    - logs/cloud_ablation/peek_term_raster_50k/seed1
   - - log_interval
     - -1
   - - max_total_trials
@@ -58,7 +65,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - 40000
+    - 50000
   - - n_trials
     - 500
   - - no_optim_plots
@@ -76,7 +83,7 @@
   - - sampler
     - tpe
   - - save_freq
-    - -1
+    - 10000
   - - save_replay_buffer
     - false
   - - seed

@@ -10,6 +10,10 @@
   - - callback
     - - sb3_pointcloud.callbacks.ResumableCheckpoint:
           save_freq: 10000
+      - sb3_pointcloud.callbacks.WeightAverage:
+          decays:
+          - 0.998
+          - 0.9995
   - - env_kwargs
     - max_episode_steps: 100
       time_feature: true
