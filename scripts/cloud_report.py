@@ -73,7 +73,8 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_margin_fade": "peek_term_margin with the margin faded out once the training evaluations "
                                         "pass greedy's 327.9 (aux_margin_fade_score)",
                "peek_term_raster_n20": "the raster default with 20-step returns (3 in the default)",
-               "peek_term_raster_50k": "the raster default trained 50k env steps (40k shipped)",
+               "peek_term_raster_50k": "the raster default trained 50k env steps (40k until session 25; the new "
+                                       "default deploys its weight average)",
                "peek_term_raster_pose": "the raster default with the gain head reading the grid from the pose each "
                                         "action leads to (gain_reader='pose')",
                "peek_term_raster_tf2": "the raster default with an update every 2 env steps (4 in the default)",
