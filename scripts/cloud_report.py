@@ -369,6 +369,8 @@ def plot_curves(runs: dict, greedy_level: float, path: str, area: bool = False) 
                "peek_term_raster_lr5": "#8c564b", "peek_term_raster_seen2_margin": "#d62728",
                "peek_term_raster_seen2_margin_fade": "#ff9896"}
     for variant, seeds in runs.items():
+        if WA in variant:  # the same training as its variant's line
+            continue
         for k, s in enumerate(sorted(seeds)):
             if area:
                 c = [r for r in seeds[s]["area_curve"] if r["cpu_seconds"] is not None]
