@@ -7,7 +7,7 @@
 SearchCoverage-v0: &cpu
   policy: 'PointCloudPolicy'
   # 50k steps with the weights averaged for deployment (WeightAverage below): 350.5 / area 301.0 on
-  # layouts 1000-1029 over 5 seeds, the final weights without the average 346.3 / 297.6, the same
+  # layouts 1000-1029 over 5 seeds, the final weights without the average 346.3 / 297.7, the same
   # config at 40k steps 347.2 / 296.4 (results.md, "Longer training and averaged weights").
   # 40k steps with the gain head, time-limit terminals and the raster branch: 347.2 / area
   # 296.4 on layouts 1000-1029 over 5 seeds (without the raster 341.6 / 288.5 over 4; plain TD,
