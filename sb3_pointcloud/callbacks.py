@@ -209,14 +209,15 @@ class WeightAverage(BaseCallback):
         k, self._updates = n - self._updates, n
         if k <= 0:
             return
+        params = self._params()
         with th.no_grad():
             for d in self.decays:
                 avg = self.averages.get(d)
                 if avg is None:  # the first update: the average starts at its weights
-                    self.averages[d] = {name: w.clone() for name, w in self._params().items()}
+                    self.averages[d] = {name: w.clone() for name, w in params.items()}
                     continue
                 keep = d ** k
-                for name, w in self._params().items():
+                for name, w in params.items():
                     avg[name].mul_(keep).add_(w, alpha=1.0 - keep)
 
     def _on_training_end(self) -> None:

@@ -20,7 +20,8 @@ SNAPSHOT_FREQ=${SNAPSHOT_FREQ:-5000}
 WEIGHT_AVERAGE=${WEIGHT_AVERAGE:-}
 variant=$1; seed=$2
 # Every variant sets both switches and the network itself, so that it means the same whatever the
-# YAML's default is (plain TD until 5b8fa7e, peek_term until 1166daa, peek_term_raster since).
+# YAML's default is (plain TD until 5b8fa7e, peek_term until 1166daa, peek_term_raster until 7a908d8,
+# peek_term_raster_50k played by its 0.998 weight average since).
 RB="alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0"
 BOOT=("replay_buffer_kwargs:dict($RB, handle_timeout_termination=True)")   # time limits bootstrap
 TERM=("replay_buffer_kwargs:dict($RB, handle_timeout_termination=False)")  # time limits as terminals
@@ -51,10 +52,7 @@ case "$variant" in
     nstep10_peek) params=(n_steps:10 "${PEEK[@]}" "${BOOT[@]}") ;;
     peek_term_n10) params=(n_steps:10 "${PEEK[@]}" "${TERM[@]}") ;;     # the default with 10-step returns
     # + a bird's-eye grid of the points in the agent's frame, read by a small CNN beside the point network
-    peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;  # the default since 1166daa
-    # the default's config again, in its own folders: another training run on today's machine (float paths differ
-    # between CPUs), e.g. with WEIGHT_AVERAGE for the averages' paired comparison
-    peek_term_raster_rerun) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;
+    peek_term_raster) params=("${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}") ;;  # the default 1166daa-7a908d8
     term_raster) params=(aux_gain_coef:0.0 "${TERM[@]}"); net=("${RASTER[@]}") ;;  # its plain-TD row
     # ... with the gain head on the taken action's reward: no simulator labels, no peeks
     term_raster_reward) params=(aux_gain_coef:1.0 "aux_gain_labels:'reward'" "${TERM[@]}"); net=("${RASTER[@]}") ;;

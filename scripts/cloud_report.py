@@ -85,7 +85,7 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_raster_seen2_margin_fade": "peek_term_raster_seen2_margin with the margin faded out once the "
                                                      "training evaluations pass greedy's 327.9 (aux_margin_fade_score)",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
-DEFAULT = "peek_term_raster"  # the shipped config since 1166daa
+DEFAULT = "peek_term_raster"  # the P(> X) column's reference: the shipped config 1166daa-7a908d8 (40k steps)
 STEPS = (1, 2, 3, 5, 10, 20, 30, 50, 70, 100)  # the step table's columns
 
 
