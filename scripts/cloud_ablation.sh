@@ -78,6 +78,9 @@ case "$variant" in
     # an update every 2 env steps (4 in the default): twice the updates on the same data (the snapshots
     # were still rising at 40k; half the updates, peek_term_tf8, lost area)
     peek_term_raster_tf2) params=("${PEEK[@]}" "${TERM[@]}" train_freq:2); net=("${RASTER[@]}") ;;
+    # the new default (50k steps) with 1-step returns (3 in the default): 10- and 20-step returns lost the
+    # first 10 steps most (45-46 points behind greedy at step 5, the default 23-30), so the other way
+    peek_term_raster_50k_n1) params=(n_steps:1 "${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}"); STEPS=50000 ;;
     # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
     peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
     # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and
