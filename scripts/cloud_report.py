@@ -11,8 +11,9 @@ its process CPU time), ``area_curve.json`` where a run's snapshots were played o
 ``baselines/episodes.csv``. A second table gives each variant's points at a few steps against greedy's (where
 the area is won or lost), a third each run's weight averages (``eval_wa<decay>/``, cloud_ablation.sh's
 WEIGHT_AVERAGE) beside its final model, paired. ``old_new_curve.png`` puts the old default (``base``, plain TD) beside
-the shipped one over their seeds (and the gain head on rewards alone): the training evaluations and the snapshots' area against CPU minutes,
-the mean over seeds with their range.
+the 40k default and the shipped one over their seeds (and the gain head on rewards alone): the training evaluations and
+the snapshots' area against CPU minutes, the mean over seeds with their range, and the shipped weight average's area
+(what the shipped config deploys) as a point at the end of its training.
 """
 
 from __future__ import annotations
@@ -85,7 +86,9 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_raster_seen2_margin_fade": "peek_term_raster_seen2_margin with the margin faded out once the "
                                                      "training evaluations pass greedy's 327.9 (aux_margin_fade_score)",
                "reward": "gain head, reward labels", "nstep10_peek": "gain head (peek), n-step 10"}
-DEFAULT = "peek_term_raster"  # the P(> X) column's reference: the shipped config 1166daa-7a908d8 (40k steps)
+SHIPPED = "peek_term_raster_50k"  # the shipped training since 7a908d8 (the raster default 1166daa-7a908d8 trained 40k)
+WA = "+wa"  # a weight average's row: <variant>+wa<decay>
+DEFAULT = f"{SHIPPED}{WA}0.998"  # the P(> X) column's reference: what the shipped config plays (its 0.998 average)
 STEPS = (1, 2, 3, 5, 10, 20, 30, 50, 70, 100)  # the step table's columns
 
 
@@ -117,8 +120,6 @@ def collect(root: str) -> dict:
                                                                 "averages": {}}
     return out
 
-
-WA = "+wa"  # a weight average's row: <variant>+wa<decay>
 
 
 def _base(variant: str) -> str:
@@ -177,8 +178,8 @@ def main() -> int:
     a = p.parse_args()
     if a.reps < 1:
         p.error(f"--reps must be >= 1, got {a.reps}")
-    if a.against not in SIGNALS:
-        p.error(f"--against must be one of {sorted(SIGNALS)}, got {a.against!r}")
+    if _base(a.against) not in SIGNALS:
+        p.error(f"--against must be one of {sorted(SIGNALS)}, optionally with {WA}<decay>, got {a.against!r}")
     base = load(os.path.join(a.root, "baselines"))
     greedy, la2 = base["greedy"], base["lookahead-2"]
     runs = collect(a.root)
@@ -228,7 +229,7 @@ def main() -> int:
     plot_curves(runs, float(greedy["final"].mean()), os.path.join(a.root, "cpu_curve.png"))
     if any(seed["area_curve"] for seeds in runs.values() for seed in seeds.values()):
         plot_curves(runs, float(greedy["auc"].mean()), os.path.join(a.root, "area_curve.png"), area=True)
-    if "base" in runs and DEFAULT in runs:
+    if "base" in runs and SHIPPED in runs:
         plot_old_new(runs, float(greedy["final"].mean()), float(greedy["auc"].mean()),
                      os.path.join(a.root, "old_new_curve.png"))
     return 0
@@ -296,9 +297,11 @@ def seed_band(curves: list[list[dict]], key: str) -> dict[str, np.ndarray]:
             "low": values.min(0), "high": values.max(0)}
 
 
-# The old-beside-new figure's lines: the old default, the shipped one, and the gain head on rewards alone.
+# The old-beside-new figure's lines: the old default, the 40k default before it, the shipped one, and the gain
+# head on rewards alone; the shipped average (DEFAULT) is a point of its own at the end (it has no snapshots).
 OLD_NEW = {"base": ("old default", "#555555"), "base_rerun": ("old default, rerun", "#aaaaaa"),
-           DEFAULT: ("shipped", "#d62728"),
+           "peek_term_raster": ("the 40k default, 1166daa-7a908d8", "#ff9896"),
+           SHIPPED: ("shipped, its trained weights", "#d62728"),
            "term_raster_reward": ("no simulator labels", "#1f77b4")}
 
 
@@ -326,6 +329,11 @@ def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str) 
             ax.plot(band["cpu_minutes"], band["mean"], color=colour, marker=".",
                     label=f"{variant}: {role} ({SIGNALS.get(_base(variant), '?')})")
             ax.fill_between(band["cpu_minutes"], band["low"], band["high"], color=colour, alpha=0.2)
+        if field == "area_curve" and runs.get(DEFAULT):  # the deployed average: the mean over its seeds, at the end
+            seeds = runs[DEFAULT].values()
+            ax.plot([np.mean([s["cpu_s"] for s in seeds]) / 60], [np.mean([s["auc"].mean() for s in seeds])],
+                    marker="*", markersize=12, color=OLD_NEW[SHIPPED][1], linestyle="none",
+                    label=f"{DEFAULT}: shipped, played by its weight average ({len(seeds)} seeds)")
         ax.axhline(level, color="black", linestyle="--", linewidth=1, label="greedy (layouts 1000-1029)")
         ax.set_xlabel("training CPU minutes (user + system)")
         ax.set_ylabel(ylabel)
@@ -336,7 +344,7 @@ def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str) 
         for handle, label in zip(*ax.get_legend_handles_labels()):
             legend.setdefault(label, handle)
     fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=2, fontsize=7)
-    fig.suptitle("the old default (plain TD), the shipped one and the gain head on rewards alone: "
+    fig.suptitle("the old default (plain TD), the 40k default, the shipped one and the gain head on rewards alone: "
                  "mean over seeds, band = their range", fontsize=10)
     fig.tight_layout(rect=(0, 0.17, 1, 1))
     fig.savefig(path)

@@ -57,5 +57,13 @@ cp "$zip" "$label"
 OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud evaluate --agents "$label" --env "$ENV_ID" \
     --episodes "$EPISODES" --steps 100 --seed 0 --out "$out" --no-progress --overwrite
 [ -f "$cpu" ] && cp "$cpu" "$out/cpu.txt"
+# A config that deploys a weight average (callbacks.WeightAverage deploy=...) saves the weights that trained
+# beside it: played on the same layouts into <out>_online, the pair of the deployed model.
+online=$dir/weight_online.zip
+if [ -f "$online" ]; then
+    cp "$online" "${label%.zip}_online.zip"
+    OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud evaluate --agents "${label%.zip}_online.zip" --env "$ENV_ID" \
+        --episodes "$EPISODES" --steps 100 --seed 0 --out "${out}_online" --no-progress --overwrite
+fi
 cp "$dir/evaluations_cpu.json" "$out/" 2>/dev/null || true  # the CPU seconds at each training evaluation
 $PY scripts/scene_table.py "results/baselines_$SCENE"

@@ -55,7 +55,9 @@ def test_old_new_figure_is_written(script, tmp_path):
     def run(shift):
         curve = [{"timesteps": n, "cpu_seconds": n / 50, "mean_reward": 250 + shift + n / 500} for n in (5000, 10000)]
         return {"curve": curve, "area_curve": [_row(n, n / 50, 240 + shift + n / 1000) for n in (5000, 10000)]}
-    runs = {"base": {0: run(0), 1: run(5)}, report.DEFAULT: {0: run(30), 1: {"curve": [], "area_curve": []}}}
+    average = {"cpu_s": 600.0, "auc": np.array([300.0, 302.0])}  # the shipped average: a point at the end
+    runs = {"base": {0: run(0), 1: run(5)}, report.SHIPPED: {0: run(30), 1: {"curve": [], "area_curve": []}},
+            report.DEFAULT: {0: average, 1: average}}
     path = tmp_path / "old_new.png"
     report.plot_old_new(runs, 327.9, 298.1, str(path))
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
