@@ -23,6 +23,7 @@ import glob
 import json
 import os
 import sys
+import textwrap
 
 import numpy as np
 from main_report import load
@@ -338,7 +339,7 @@ def plot_old_new(runs: dict, greedy_final: float, greedy_auc: float, path: str) 
         ax.set_xlabel("training CPU minutes (user + system)")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-        ax.set_title("seeds: " + ", ".join(counts), fontsize=8)
+        ax.set_title(textwrap.fill("seeds: " + ", ".join(counts), 70), fontsize=8)
     legend = {}  # one legend for both panels, below them
     for ax in axes:
         for handle, label in zip(*ax.get_legend_handles_labels()):
