@@ -3,7 +3,7 @@
 # scene, then played with the baselines' protocol (100 layouts x 100 steps, reset(seed=0..99),
 # plain play), into results/baselines_<SCENE>/rainbow_seed<S>/ so that scripts/scene_baselines.sh
 # lists it beside the baselines. Resumable: a killed run goes on from its checkpoint.
-#   STEPS=40000 nohup nice bash scripts/scene_agent.sh MultiRoom 0 > logs/agent_MultiRoom.log 2>&1 &
+#   nohup nice bash scripts/scene_agent.sh MultiRoom 0 > logs/agent_MultiRoom.log 2>&1 &
 # A variant of the default: TAG names it (the run and results folders get _TAG) and ENV_KWARGS adds
 # key:value pairs to the scene's env_kwargs in the YAML (read from it and passed whole, since the
 # zoo's --env-kwargs replaces the dict), e.g. TAG=frontier ENV_KWARGS="frontier:True".
@@ -13,10 +13,12 @@ cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 SCENE=${1:?usage: scene_agent.sh SCENE [SEED] (SCENE: MultiRoom, Clutter, ...)}
 SEED=${2:-0}
-STEPS=${STEPS:-40000}  # the shipped n_timesteps (zoo_configs/rainbow.yml)
 EPISODES=${EPISODES:-100}  # the protocol: 100 (fewer only for a smoke test)
 THREADS=${THREADS:-1}
 ENV_ID=SearchCoverage-$SCENE-v0
+# The scene's shipped n_timesteps (zoo_configs/rainbow.yml: 50k for Clutter, 40k for MultiRoom) unless STEPS is given.
+STEPS=${STEPS:-$($PY -c 'import sys, yaml; from importlib import resources
+print(int(yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))[sys.argv[1]]["n_timesteps"]))' "$ENV_ID")}
 TAG=${TAG:-}
 ENV_KWARGS=${ENV_KWARGS:-}
 suffix=${TAG:+_$TAG}
