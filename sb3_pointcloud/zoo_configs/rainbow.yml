@@ -82,19 +82,23 @@ SearchCoverage-v0: &cpu
   # frame (27 x 27 cells over the whole scene) read by a small CNN (docs/network.md).
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
 
-# The other scenes keep what they were measured with: 40k steps, the final weights (no average).
-SearchCoverage-Clutter-v0: &scene
+# Clutter trains the open room's default (50k steps, the 0.998 average deployed): on its layouts
+# 1000-1029 the average played 347.5 / area 296.4 over 3 seeds against its own trained weights'
+# 340.9 / 290.4 (greedy 328.1 / 293.1); on the protocol 346.4 / 295.0 (the 40k final weights
+# 342.3 / 291.5; greedy 323.1 / 292.6): results.md, "The new default on Clutter".
+SearchCoverage-Clutter-v0:
+  <<: *cpu
+
+# MultiRoom keeps what it was measured with: 40k steps, the final weights (no average).
+# 3 seeds at 40k steps: 511.4 / area 355.5 on the protocol, level with frontier
+# (523.7 / 354.4), behind lookahead-2's area (377.8): results.md, "The baselines on the other scenes".
+# The frontier observation (env_kwargs frontier: true) there: 504.5 / 352.8 over 3 seeds, level; off.
+SearchCoverage-MultiRoom-v0:
   <<: *cpu
   n_timesteps: !!float 4e4
   callback:
     - sb3_pointcloud.callbacks.ResumableCheckpoint:
         save_freq: 10000
-
-# MultiRoom, 3 seeds at 40k steps: 511.4 / area 355.5 on the protocol, level with frontier
-# (523.7 / 354.4), behind lookahead-2's area (377.8): results.md, "The baselines on the other scenes".
-# The frontier observation (env_kwargs frontier: true) there: 504.5 / 352.8 over 3 seeds, level; off.
-SearchCoverage-MultiRoom-v0:
-  <<: *scene
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
 
 # The paper's baseline-study preset: 20,000 episodes x 65 steps, epsilon 1 -> 0 over 200k
