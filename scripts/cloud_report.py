@@ -45,6 +45,7 @@ SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "re
            "peek_term_raster_c4": "TD + simulator labels (peek)", "term_raster_reward": "TD + reward labels (no simulator)",
            "peek_term_margin_fade": "TD + simulator labels (peek: gains and the greedy action)",
            "peek_term_raster_n20": "TD + simulator labels (peek)", "peek_term_raster_50k": "TD + simulator labels (peek)",
+           "peek_term_raster_50k_n1": "TD + simulator labels (peek)",
            "peek_term_raster_pose": "TD + simulator labels (peek)",
            "peek_term_raster_tf2": "TD + simulator labels (peek)", "peek_term_raster_lr5": "TD + simulator labels (peek)",
            "peek_term_raster_seen2_margin": "TD + simulator labels (the seen twin's two-step values; lookahead-2-seen's "
@@ -77,6 +78,7 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_raster_n20": "the raster default with 20-step returns (3 in the default)",
                "peek_term_raster_50k": "the raster default trained 50k env steps (40k until session 25; the new "
                                        "default deploys its weight average)",
+               "peek_term_raster_50k_n1": "peek_term_raster_50k with 1-step returns (3 in the default)",
                "peek_term_raster_pose": "the raster default with the gain head reading the grid from the pose each "
                                         "action leads to (gain_reader='pose')",
                "peek_term_raster_tf2": "the raster default with an update every 2 env steps (4 in the default)",
@@ -373,7 +375,7 @@ def plot_curves(runs: dict, greedy_level: float, path: str, area: bool = False) 
                "peek_term_raster_split": "#ff9896", "peek_term_raster_frontier": "#1f77b4",
                "peek_term_raster_g90": "#d62728", "peek_term_raster_c4": "#9467bd",
                "term_raster_reward": "#8c564b", "peek_term_margin_fade": "#f7b6d2",
-               "peek_term_raster_n20": "#17becf", "peek_term_raster_50k": "#ff7f0e",
+               "peek_term_raster_n20": "#17becf", "peek_term_raster_50k": "#ff7f0e", "peek_term_raster_50k_n1": "#bcbd22",
                "peek_term_raster_pose": "#2ca02c", "peek_term_raster_tf2": "#e377c2",
                "peek_term_raster_lr5": "#8c564b", "peek_term_raster_seen2_margin": "#d62728",
                "peek_term_raster_seen2_margin_fade": "#ff9896"}
