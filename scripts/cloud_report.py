@@ -124,7 +124,6 @@ def collect(root: str) -> dict:
     return out
 
 
-
 def _base(variant: str) -> str:
     return variant.split(WA)[0]
 

@@ -16,9 +16,14 @@ SEED=${2:-0}
 EPISODES=${EPISODES:-100}  # the protocol: 100 (fewer only for a smoke test)
 THREADS=${THREADS:-1}
 ENV_ID=SearchCoverage-$SCENE-v0
-# The scene's shipped n_timesteps (zoo_configs/rainbow.yml: 50k for Clutter, 40k for MultiRoom) unless STEPS is given.
-STEPS=${STEPS:-$($PY -c 'import sys, yaml; from importlib import resources
-print(int(yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))[sys.argv[1]]["n_timesteps"]))' "$ENV_ID")}
+# conf EXPR: a Python expression over the scene's section of the shipped YAML (`conf`), printed.
+conf() {
+    $PY -c 'import sys, yaml; from importlib import resources
+conf = yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))[sys.argv[1]]
+print(eval(sys.argv[2]))' "$ENV_ID" "$1"
+}
+# The scene's shipped n_timesteps (50k for Clutter, 40k for MultiRoom) unless STEPS is given.
+STEPS=${STEPS:-$(conf 'int(conf["n_timesteps"])')}
 TAG=${TAG:-}
 ENV_KWARGS=${ENV_KWARGS:-}
 suffix=${TAG:+_$TAG}
@@ -28,9 +33,7 @@ if [ -n "$ENV_KWARGS" ] && [ -z "$TAG" ]; then
 fi
 envkw=()
 if [ -n "$ENV_KWARGS" ]; then
-    yaml_kw=$($PY -c 'import sys, yaml; from importlib import resources
-conf = yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))[sys.argv[1]]
-print(" ".join(f"{k}:{v}" for k, v in conf.get("env_kwargs", {}).items()))' "$ENV_ID")
+    yaml_kw=$(conf '" ".join(f"{k}:{v}" for k, v in conf.get("env_kwargs", {}).items())')
     # shellcheck disable=SC2206  # the pairs are words
     envkw=(--env-kwargs $yaml_kw $ENV_KWARGS)
 fi
