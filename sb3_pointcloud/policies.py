@@ -78,7 +78,18 @@ class DuelingHead(nn.Module):
         self.advantage = _stream(features_dim, net_arch, n_actions * n_out, activation_fn, spectral_norm)
 
     def forward(self, features: th.Tensor) -> th.Tensor:
-        a = self.advantage(features).view(-1, self.n_actions, self.n_out)  # (B, A, n_out)
+        return self._combine(features, self.advantage(features))
+
+    def forward_with_hidden(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The output (B, A, n_out) and the advantage stream's last hidden layer (B, H), from one
+        pass: what ``gain_reader='advantage'`` reads."""
+        if len(self.advantage) < 2:
+            raise ValueError("the advantage stream has no hidden layer: give net_arch at least one width")
+        hidden = self.advantage[:-1](features)  # (B, H), after the activation
+        return self._combine(features, self.advantage[-1](hidden)), hidden
+
+    def _combine(self, features: th.Tensor, advantage: th.Tensor) -> th.Tensor:
+        a = advantage.view(-1, self.n_actions, self.n_out)  # (B, A, n_out)
         if not self.dueling:
             return a
         v = self.value(features)[:, None, :]  # (B, 1, n_out)
@@ -138,10 +149,12 @@ class C51Network(QNetwork):
     features, six outputs; ``"pose"``, the extractor's raster CNN on the cloud as seen from the
     pose each action leads to (:meth:`PointCloudExtractor.raster_at_poses`), one shared output
     per pose. It needs the raster branch and ``gain_pose_cell``, one grid cell in the
-    observation's normalised units (Rainbow fills it in from the env's ``grid_shape``).
+    observation's normalised units (Rainbow fills it in from the env's ``grid_shape``);
+    ``"advantage"``, a linear readout of the advantage stream's last hidden layer, so that the
+    gain loss shapes the very layer the advantages are read from (it needs ``net_arch``).
     """
 
-    GAIN_READERS = ("features", "pose")
+    GAIN_READERS = ("features", "pose", "advantage")
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
                  spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, gain_split: bool = False,
@@ -169,6 +182,13 @@ class C51Network(QNetwork):
             self.pose_changes = action_pose_changes(gain_pose_cell)
         elif gain_pose_cell is not None:
             raise ValueError(f"gain_pose_cell is for gain_reader='pose', got gain_reader={gain_reader!r}")
+        if gain_reader == "advantage":
+            if not aux_gain:
+                raise ValueError("gain_reader='advantage' is the gain head's reader: build it with aux_gain=True "
+                                 "(Rainbow: aux_gain_coef > 0)")
+            if not self.net_arch:
+                raise ValueError(f"gain_reader='advantage' reads the advantage stream's hidden layer: net_arch "
+                                 f"needs at least one width, got net_arch={self.net_arch!r}")
         self.aux_gain, self.gain_split = aux_gain, gain_split
         self.gain_reader, self.gain_pose_cell = gain_reader, gain_pose_cell
         check_number("n_atoms", n_atoms, 2, integer=True)
@@ -183,6 +203,8 @@ class C51Network(QNetwork):
         if gain_reader == "pose":  # one reader for every pose: (B, A, raster_dim) -> (B, A, 1)
             self.gain_head = _stream(self.features_extractor.raster.dim, self.net_arch, 1,
                                      self.activation_fn, spectral=False)
+        elif gain_reader == "advantage":  # the advantage stream's last hidden layer (B, H) -> (B, A)
+            self.gain_head = nn.Linear(self.net_arch[-1], _check_discrete(self.action_space))
         else:
             self.gain_head = _stream(self.features_dim, self.net_arch, _check_discrete(self.action_space),
                                      self.activation_fn, spectral=False) if aux_gain else None
@@ -198,6 +220,9 @@ class C51Network(QNetwork):
         if self.pose_changes is not None:
             poses = self.features_extractor.raster_at_poses(obs.float(), self.pose_changes)  # (B, A, raster_dim)
             return self.q_net(features), self.gain_head(poses).squeeze(-1)
+        if self.gain_reader == "advantage":
+            logits, hidden = self.q_net.forward_with_hidden(features)
+            return logits, self.gain_head(hidden)
         return self.q_net(features), self.gain_head(features)
 
     def expected(self, logits: th.Tensor, gains: th.Tensor | None = None) -> th.Tensor:

@@ -33,6 +33,8 @@ POINTS=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE))")
 RASTER=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE, raster_size=27))")
 # ... with the gain head reading the raster as the pose each action leads to sees it (gain_reader='pose')
 POSE=("policy_kwargs:dict($NET, gain_reader='pose', features_extractor_kwargs=dict($FE, raster_size=27))")
+# ... with the gain head a linear readout of the advantage stream's hidden layer (gain_reader='advantage')
+ADV=("policy_kwargs:dict($NET, gain_reader='advantage', features_extractor_kwargs=dict($FE, raster_size=27))")
 # ... or the raster alone (no point network: the grid's CNN beside the agent row's embedding)
 GRID=("policy_kwargs:dict($NET, features_extractor_kwargs=dict($FE, raster_size=27, point_net=False))")
 net=("${POINTS[@]}")
@@ -81,6 +83,10 @@ case "$variant" in
     # the new default (50k steps) with 1-step returns (3 in the default): 10- and 20-step returns lost the
     # first 10 steps most (45-46 points behind greedy at step 5, the default 23-30), so the other way
     peek_term_raster_50k_n1) params=(n_steps:1 "${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}"); STEPS=50000 ;;
+    # the new default (50k steps) with the gain head read from the advantage stream's hidden layer: the head
+    # picks a most-gaining action twice as often as Q does (67 % against 37 % in the first 5 steps), so the
+    # gain loss shapes the layer the advantages are read from, a softer coupling than the split Q
+    peek_term_raster_50k_adv) params=("${PEEK[@]}" "${TERM[@]}"); net=("${ADV[@]}"); STEPS=50000 ;;
     # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
     peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
     # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and
