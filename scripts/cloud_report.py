@@ -46,6 +46,7 @@ SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "re
            "peek_term_margin_fade": "TD + simulator labels (peek: gains and the greedy action)",
            "peek_term_raster_n20": "TD + simulator labels (peek)", "peek_term_raster_50k": "TD + simulator labels (peek)",
            "peek_term_raster_50k_n1": "TD + simulator labels (peek)",
+           "peek_term_raster_50k_adv": "TD + simulator labels (peek)",
            "peek_term_raster_pose": "TD + simulator labels (peek)",
            "peek_term_raster_tf2": "TD + simulator labels (peek)", "peek_term_raster_lr5": "TD + simulator labels (peek)",
            "peek_term_raster_seen2_margin": "TD + simulator labels (the seen twin's two-step values; lookahead-2-seen's "
@@ -79,6 +80,8 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_raster_50k": "the raster default trained 50k env steps (40k until session 25; the new "
                                        "default deploys its weight average)",
                "peek_term_raster_50k_n1": "peek_term_raster_50k with 1-step returns (3 in the default)",
+               "peek_term_raster_50k_adv": "peek_term_raster_50k with the gain head a linear readout of the "
+                                           "advantage stream's hidden layer (gain_reader='advantage')",
                "peek_term_raster_pose": "the raster default with the gain head reading the grid from the pose each "
                                         "action leads to (gain_reader='pose')",
                "peek_term_raster_tf2": "the raster default with an update every 2 env steps (4 in the default)",
