@@ -21,7 +21,9 @@ SearchCoverage-v0: &cpu
   # (results.md, "The frontier in the observation").
   # policy_kwargs gain_reader='pose' (the gain head on the grid from each action's next pose)
   # stays off: 11 / 33 points behind over 3 seeds, 34 CPU-min a seed (results.md, "What the
-  # observation shows of a move").
+  # observation shows of a move"); gain_reader='advantage' (the head on the advantage stream's hidden
+  # layer) stays off: +9 at step 10, level in its final weights' area, 4 behind as deployed (the
+  # 0.998 average) over 3 seeds (results.md, "The gain head read from the advantage stream").
   n_timesteps: !!float 5e4
   # Episodes as long as the evaluation's (the registered id's TimeLimit is the paper's 65), with
   # the episode memory: the trail of visited cells and the time left (time_horizon = the
