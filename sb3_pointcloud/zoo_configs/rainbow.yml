@@ -95,6 +95,8 @@ SearchCoverage-Clutter-v0:
 # 3 seeds at 40k steps: 511.4 / area 355.5 on the protocol, level with frontier
 # (523.7 / 354.4), behind lookahead-2's area (377.8): results.md, "The baselines on the other scenes".
 # The frontier observation (env_kwargs frontier: true) there: 504.5 / 352.8 over 3 seeds, level; off.
+# The open room's weight average (WeightAverage 0.998 deployed) does not carry here: behind the
+# same runs' trained weights on its layouts 1000-1029 (340.5 against 345.2 area over 3 seeds; session 27).
 SearchCoverage-MultiRoom-v0:
   <<: *cpu
   n_timesteps: !!float 4e4
