@@ -87,6 +87,10 @@ case "$variant" in
     # picks a most-gaining action twice as often as Q does (67 % against 37 % in the first 5 steps), so the
     # gain loss shapes the layer the advantages are read from, a softer coupling than the split Q
     peek_term_raster_50k_adv) params=("${PEEK[@]}" "${TERM[@]}"); net=("${ADV[@]}"); STEPS=50000 ;;
+    # the new default (50k steps) with the gain head on lookahead-2-seen's two-step values and no margin: the
+    # margin toward that teacher lifted steps 5-30 and cost the end (peek_term_raster_seen2_margin); this is
+    # the labels alone, the features shaped by a two-step reading of what the observation shows
+    peek_term_raster_50k_seen2) params=(aux_gain_coef:1.0 "aux_gain_labels:'seen2'" "${TERM[@]}"); net=("${RASTER[@]}"); STEPS=50000 ;;
     # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
     peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
     # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and

@@ -47,6 +47,7 @@ SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "re
            "peek_term_raster_n20": "TD + simulator labels (peek)", "peek_term_raster_50k": "TD + simulator labels (peek)",
            "peek_term_raster_50k_n1": "TD + simulator labels (peek)",
            "peek_term_raster_50k_adv": "TD + simulator labels (peek)",
+           "peek_term_raster_50k_seen2": "TD + simulator labels (the seen twin's two-step values)",
            "peek_term_raster_pose": "TD + simulator labels (peek)",
            "peek_term_raster_tf2": "TD + simulator labels (peek)", "peek_term_raster_lr5": "TD + simulator labels (peek)",
            "peek_term_raster_seen2_margin": "TD + simulator labels (the seen twin's two-step values; lookahead-2-seen's "
@@ -82,6 +83,8 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_raster_50k_n1": "peek_term_raster_50k with 1-step returns (3 in the default)",
                "peek_term_raster_50k_adv": "peek_term_raster_50k with the gain head a linear readout of the "
                                            "advantage stream's hidden layer (gain_reader='advantage')",
+               "peek_term_raster_50k_seen2": "peek_term_raster_50k with the gain head on lookahead-2-seen's two-step "
+                                             "values and no margin (aux_gain_labels='seen2')",
                "peek_term_raster_pose": "the raster default with the gain head reading the grid from the pose each "
                                         "action leads to (gain_reader='pose')",
                "peek_term_raster_tf2": "the raster default with an update every 2 env steps (4 in the default)",
