@@ -91,6 +91,9 @@ case "$variant" in
     # margin toward that teacher lifted steps 5-30 and cost the end (peek_term_raster_seen2_margin); this is
     # the labels alone, the features shaped by a two-step reading of what the observation shows
     peek_term_raster_50k_seen2) params=(aux_gain_coef:1.0 "aux_gain_labels:'seen2'" "${TERM[@]}"); net=("${RASTER[@]}"); STEPS=50000 ;;
+    # ... with the margin toward lookahead-2-seen kept to the first 20 steps of each episode (aux_margin_until 0.2):
+    # the full-episode margin lifted steps 5-20 (+14, +8, +8), less at 30 (+4), and cost the end (-11 at step 100)
+    peek_term_raster_50k_seen2_early) params=(aux_gain_coef:1.0 "aux_gain_labels:'seen2'" aux_margin_coef:1.0 aux_margin_until:0.2 "${TERM[@]}"); net=("${RASTER[@]}"); STEPS=50000 ;;
     # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
     peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
     # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and

@@ -48,6 +48,8 @@ SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "re
            "peek_term_raster_50k_n1": "TD + simulator labels (peek)",
            "peek_term_raster_50k_adv": "TD + simulator labels (peek)",
            "peek_term_raster_50k_seen2": "TD + simulator labels (the seen twin's two-step values)",
+           "peek_term_raster_50k_seen2_early": "TD + simulator labels (the seen twin's two-step values; "
+                                               "lookahead-2-seen's action as the margin's teacher, first 20 steps)",
            "peek_term_raster_pose": "TD + simulator labels (peek)",
            "peek_term_raster_tf2": "TD + simulator labels (peek)", "peek_term_raster_lr5": "TD + simulator labels (peek)",
            "peek_term_raster_seen2_margin": "TD + simulator labels (the seen twin's two-step values; lookahead-2-seen's "
@@ -85,6 +87,9 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                                            "advantage stream's hidden layer (gain_reader='advantage')",
                "peek_term_raster_50k_seen2": "peek_term_raster_50k with the gain head on lookahead-2-seen's two-step "
                                              "values and no margin (aux_gain_labels='seen2')",
+               "peek_term_raster_50k_seen2_early": "peek_term_raster_50k_seen2 with DQfD's margin toward "
+                                                   "lookahead-2-seen's action on the first 20 steps of each episode "
+                                                   "(aux_margin_coef 1, aux_margin_until 0.2)",
                "peek_term_raster_pose": "the raster default with the gain head reading the grid from the pose each "
                                         "action leads to (gain_reader='pose')",
                "peek_term_raster_tf2": "the raster default with an update every 2 env steps (4 in the default)",

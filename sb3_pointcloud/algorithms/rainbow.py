@@ -48,6 +48,10 @@ Five switches reach past plain TD, all off by default:
   teacher's mean return on such layouts, e.g. greedy's from ``evaluate --agents greedy``),
   the loss's weight falls linearly to 0 over ``aux_margin_fade_steps`` env steps, and stays
   there. The step it began is saved with the model, so a resumed run goes on fading.
+  ``aux_margin_until`` = f in (0, 1] keeps the margin to the first share f of each episode: only
+  rows whose observation shows less than f of the episode gone (the agent row's ``time_left``
+  above 1 - f; it needs ``time_feature=True``) are taught, and TD alone learns the rest. The
+  teacher early, TD late, within every episode, where the fade is over the training.
 - ``explore_greedy`` = p > 0 puts the greedy oracle into exploration: at a share p of the
   exploratory steps (every step before ``learning_starts``, then the ε share) where the peek
   shows some gain, the proposal is the peeked best action (the lowest index of ties, as
@@ -77,7 +81,7 @@ import torch as th
 from stable_baselines3 import DQN
 from stable_baselines3.common.vec_env import VecEnv
 
-from search_coverage_envs.contract import scale
+from search_coverage_envs.contract import ObsLayout, scale
 
 from ..policies import C51CnnPolicy, C51MlpPolicy, C51MultiInputPolicy, C51Policy
 from .masked import MaskedAlgorithm
@@ -144,8 +148,8 @@ class Rainbow(MaskedAlgorithm, DQN):
                  prioritized: bool = True, double_q: bool = True, policy_kwargs: dict | None = None,
                  aux_gain_coef: float = 0.0, aux_gain_labels: str = "peek", aux_gain_peek_fraction: float = 1.0,
                  aux_margin_coef: float = 0.0, aux_margin: float = 5.0, aux_margin_fade_score: float | None = None,
-                 aux_margin_fade_steps: int = 10_000, explore_greedy: float = 0.0, aux_gain_split: bool = False,
-                 **kwargs) -> None:
+                 aux_margin_fade_steps: int = 10_000, aux_margin_until: float | None = None,
+                 explore_greedy: float = 0.0, aux_gain_split: bool = False, **kwargs) -> None:
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("optimizer_kwargs", {"eps": 1.5e-4})
         if isinstance(aux_gain_coef, bool) or not isinstance(aux_gain_coef, (int, float)) \
@@ -168,6 +172,12 @@ class Rainbow(MaskedAlgorithm, DQN):
             raise ValueError(f"aux_margin_fade_steps must be an integer >= 1, got {aux_margin_fade_steps!r}")
         if aux_margin_fade_score is not None and not aux_margin_coef > 0:
             raise ValueError(f"aux_margin_fade_score={aux_margin_fade_score!r} fades the margin loss, which is off: "
+                             f"set aux_margin_coef > 0")
+        if aux_margin_until is not None and (isinstance(aux_margin_until, bool) or not isinstance(
+                aux_margin_until, (int, float)) or not 0 < aux_margin_until <= 1):
+            raise ValueError(f"aux_margin_until must be a share of the episode in (0, 1] or None, got {aux_margin_until!r}")
+        if aux_margin_until is not None and not aux_margin_coef > 0:
+            raise ValueError(f"aux_margin_until={aux_margin_until!r} limits the margin loss, which is off: "
                              f"set aux_margin_coef > 0")
         if isinstance(explore_greedy, bool) or not isinstance(explore_greedy, (int, float)) \
                 or not 0 <= explore_greedy <= 1:
@@ -194,6 +204,7 @@ class Rainbow(MaskedAlgorithm, DQN):
         self.aux_margin_coef, self.aux_margin = float(aux_margin_coef), float(aux_margin)
         self.aux_margin_fade_score = None if aux_margin_fade_score is None else float(aux_margin_fade_score)
         self.aux_margin_fade_steps = int(aux_margin_fade_steps)
+        self.aux_margin_until = None if aux_margin_until is None else float(aux_margin_until)
         self.explore_greedy = float(explore_greedy)
         self.margin_fade_start: int | None = None  # the env step the fade began (saved with the model)
         if self.aux_gain_coef > 0:
@@ -220,6 +231,15 @@ class Rainbow(MaskedAlgorithm, DQN):
         super()._setup_model()
         if not hasattr(self.q_net, "logits"):
             raise ValueError(f"Rainbow needs a categorical policy such as C51Policy, got {type(self.policy).__name__}")
+        if getattr(self, "aux_margin_until", None) is not None:
+            try:
+                layout = ObsLayout.of_space(self.observation_space)
+            except (TypeError, ValueError, AttributeError):
+                layout = None
+            if layout is None or not layout.time_feature:
+                raise ValueError(f"aux_margin_until={self.aux_margin_until!r} reads the time left from the observation: "
+                                 "it needs the env's time_feature=True (a point-cloud observation with time_left), "
+                                 f"got the observation space {self.observation_space}")
 
     def _q_values(self, obs: th.Tensor) -> th.Tensor:
         return self.policy.q_net(obs)
@@ -370,16 +390,28 @@ class Rainbow(MaskedAlgorithm, DQN):
                                                                   data.gains[rows, taken])
             rewards = rewards - first.view_as(rewards)
         if margin_coef > 0:
-            extras["aux_margin_loss"] = margin_coef * self._margin_loss(logits, data.gains)
+            extras["aux_margin_loss"] = margin_coef * self._margin_loss(logits, data.gains,
+                                                                        self._margin_rows(data.observations))
         target_probs = categorical_projection(next_probs, rewards, data.dones, data.discounts, self.q_net.support)
         return self._cross_entropy(target_probs, logits, data), extras
 
-    def _margin_loss(self, logits: th.Tensor, gains: th.Tensor) -> th.Tensor:
+    def _margin_rows(self, observations: th.Tensor) -> th.Tensor | None:
+        """(B,) bool: the rows the margin may teach under ``aux_margin_until`` (those less than that
+        share into their episode, by the agent row's ``time_left``); None: every row."""
+        until = getattr(self, "aux_margin_until", None)  # a model saved before the switch has none
+        if until is None:
+            return None
+        channel = ObsLayout.of_space(self.observation_space).index("time_left")
+        elapsed = 1.0 - observations[:, 0, channel].float()
+        return elapsed + 1e-5 < until  # the tolerance: time_left = 1 - t / T is rounded to float32
+
+    def _margin_loss(self, logits: th.Tensor, gains: th.Tensor, rows: th.Tensor | None = None) -> th.Tensor:
         """DQfD's large-margin loss toward the peeked best action, over the rows where some action
         gains anything, in atoms of the support (0 with no such row).
 
         :param logits: (B, A, Z) the online net's
         :param gains: (B, A) the peek labels, NaN in an unlabelled row
+        :param rows: (B,) bool, the rows it may teach (``aux_margin_until``); None: all
         """
         support = self.q_net.support
         q = (logits.float().softmax(-1) * support).sum(-1)  # (B, A) expected Q
@@ -387,6 +419,8 @@ class Rainbow(MaskedAlgorithm, DQN):
         g = gains.nan_to_num(0.0)
         best_gain = g.amax(dim=1, keepdim=True)
         teach = labelled & (best_gain.squeeze(1) > 0)  # (B,)
+        if rows is not None:
+            teach = teach & rows
         best = g >= best_gain  # (B, A): every action that ties for the most is the teacher's
         margins = th.where(best, 0.0, self.aux_margin)
         excess = (q + margins).amax(dim=1) - q.masked_fill(~best, -th.inf).amax(dim=1)  # (B,) >= 0

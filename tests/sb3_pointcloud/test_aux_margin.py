@@ -124,6 +124,41 @@ def test_the_eval_callback_tells_the_model_its_score():
     assert model.margin_fade_start == 42
 
 
+def test_the_margin_until_teaches_only_the_first_share_of_each_episode(tmp_path):
+    # Real observations at known steps t of a 10-step episode: with aux_margin_until=0.3 the rows of
+    # t = 0, 1, 2 are taught and the later ones are left to TD; the loss is the formula's over those rows.
+    env = _env(n_envs=1, time_feature=True, time_horizon=10)
+    model = Rainbow("PointCloudPolicy", env, aux_gain_labels="peek", aux_margin_coef=1.0, aux_margin_until=0.3,
+                    **TINY)
+    obs = [env.reset()[0]]
+    for _ in range(9):
+        legal = np.flatnonzero(env.env_method("action_masks")[0])
+        obs.append(env.step(np.array([legal[0]]))[0][0])
+    obs_t = th.as_tensor(np.stack(obs))
+    rows = model._margin_rows(obs_t)
+    assert rows.tolist() == [t < 3 for t in range(10)]
+    gen = th.Generator().manual_seed(1)
+    logits = th.randn(10, 6, 11, generator=gen) * 2
+    gains = th.rand(10, 6, generator=gen) * 5
+    q = (logits.softmax(-1) * model.q_net.support).sum(-1).numpy()
+    got = float(model._margin_loss(logits, gains, rows))
+    assert got == pytest.approx(_reference(q[:3], gains.numpy()[:3], 5.0, dz=10.0), rel=1e-5)
+    assert float(model._margin_loss(logits[3:], gains[3:], rows[3:])) == 0.0
+    # the whole episode by default, and the switch survives a save
+    plain = Rainbow("PointCloudPolicy", env, aux_gain_labels="peek", aux_margin_coef=1.0, **TINY)
+    assert plain._margin_rows(obs_t) is None
+    model.learn(40)
+    assert "train/aux_margin_loss" in model.logger.name_to_value
+    model.save(tmp_path / "m.zip")
+    assert Rainbow.load(tmp_path / "m.zip", env=env).aux_margin_until == 0.3
+
+
+def test_the_margin_until_needs_the_time_in_the_observation():
+    with pytest.raises(ValueError, match=r"aux_margin_until=0.5 reads the time left from the observation: it needs "
+                                         r"the env's time_feature=True"):
+        Rainbow("PointCloudPolicy", _env(n_envs=1), aux_margin_coef=1.0, aux_margin_until=0.5, **TINY)
+
+
 @pytest.mark.parametrize("kw, match", [
     ({"aux_margin_coef": 1.0, "aux_margin_fade_score": "300"},
      "aux_margin_fade_score must be a finite number or None, got '300'"),
@@ -133,6 +168,11 @@ def test_the_eval_callback_tells_the_model_its_score():
     ({"aux_margin_coef": 1.0, "aux_margin_fade_score": 300.0, "aux_margin_fade_steps": 2.5},
      "aux_margin_fade_steps must be an integer >= 1, got 2.5"),
     ({"aux_margin_fade_score": 300.0}, r"aux_margin_fade_score=300.0 fades the margin loss, which is off"),
+    ({"aux_margin_coef": 1.0, "aux_margin_until": 0.0}, r"aux_margin_until must be a share of the episode in \(0, 1\] "
+                                                      r"or None, got 0.0"),
+    ({"aux_margin_coef": 1.0, "aux_margin_until": 1.5}, r"aux_margin_until must be a share .* got 1.5"),
+    ({"aux_margin_coef": 1.0, "aux_margin_until": "0.2"}, r"aux_margin_until must be a share .* got '0.2'"),
+    ({"aux_margin_until": 0.2}, r"aux_margin_until=0.2 limits the margin loss, which is off"),
     ({"aux_margin_coef": -1.0}, "aux_margin_coef must be a finite number >= 0, got -1.0"),
     ({"aux_margin_coef": float("inf")}, "aux_margin_coef must be a finite number >= 0"),
     ({"aux_margin_coef": True}, "aux_margin_coef must be a finite number >= 0"),
