@@ -240,6 +240,7 @@ class Rainbow(MaskedAlgorithm, DQN):
                 raise ValueError(f"aux_margin_until={self.aux_margin_until!r} reads the time left from the observation: "
                                  "it needs the env's time_feature=True (a point-cloud observation with time_left), "
                                  f"got the observation space {self.observation_space}")
+            self._time_left_channel = layout.index("time_left")  # resolved once, read at every update
 
     def _q_values(self, obs: th.Tensor) -> th.Tensor:
         return self.policy.q_net(obs)
@@ -401,8 +402,7 @@ class Rainbow(MaskedAlgorithm, DQN):
         until = getattr(self, "aux_margin_until", None)  # a model saved before the switch has none
         if until is None:
             return None
-        channel = ObsLayout.of_space(self.observation_space).index("time_left")
-        elapsed = 1.0 - observations[:, 0, channel].float()
+        elapsed = 1.0 - observations[:, 0, self._time_left_channel].float()
         return elapsed + 1e-5 < until  # the tolerance: time_left = 1 - t / T is rounded to float32
 
     def _margin_loss(self, logits: th.Tensor, gains: th.Tensor, rows: th.Tensor | None = None) -> th.Tensor:
