@@ -68,21 +68,29 @@ class Baseline:
         return np.array(self.act(obs)), state
 
 
-def _greedy_action(mask: np.ndarray, peek) -> int:
+def _greedy_choice(mask: np.ndarray, peek) -> tuple[int, float]:
+    """The legal action with the highest ``peek`` (the first, lowest index, of ties) and its peek."""
     legal = np.flatnonzero(mask)
     rewards = np.array([peek(int(a)) for a in legal])
-    return int(legal[int(np.argmax(rewards))])  # argmax: the first, lowest index, of ties
+    best = int(np.argmax(rewards))
+    return int(legal[best]), float(rewards[best])
 
 
 class GreedyOracle(Baseline):
+    """The oracles (this, ``Lookahead`` and their ``-seen`` forms) keep in ``last_value`` what
+    their last choice was worth to them: its peek (greedy) or its best path's total (look-ahead).
+    A teacher (``Rainbow(demo_steps=...)``) reads it: 0 means the rule had nothing to take."""
+
     name = "greedy"
+    last_value: float | None = None
 
     def _oracle(self, obs):
         """``name -> attribute`` of what answers ``peek`` / ``peek_path`` / ``pose``: the env."""
         return lambda name: _attr(self.env, name)
 
     def act(self, obs):
-        return _greedy_action(env_masks(self.env), self._oracle(obs)("peek"))
+        action, self.last_value = _greedy_choice(env_masks(self.env), self._oracle(obs)("peek"))
+        return action
 
 
 class RandomLegal(Baseline):
@@ -130,7 +138,9 @@ class Lookahead(GreedyOracle):
             if best_key is None or key > best_key:
                 best, best_key = seq[0], key
         if best is None:  # every legal path revisits: fall back to greedy
-            return _greedy_action(mask, oracle("peek"))
+            action, self.last_value = _greedy_choice(mask, oracle("peek"))
+            return action
+        self.last_value = float(best_key[0])
         return int(best)
 
 

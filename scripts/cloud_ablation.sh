@@ -94,6 +94,10 @@ case "$variant" in
     # ... with the margin toward lookahead-2-seen kept to the first 20 steps of each episode (aux_margin_until 0.2):
     # the full-episode margin lifted steps 5-20 (+14, +8, +8), less at 30 (+4), and cost the end (-11 at step 100)
     peek_term_raster_50k_seen2_early) params=(aux_gain_coef:1.0 "aux_gain_labels:'seen2'" aux_margin_coef:1.0 aux_margin_until:0.2 "${TERM[@]}"); net=("${RASTER[@]}"); STEPS=50000 ;;
+    # DQfD's demonstrations: lookahead-2-seen plays the first 5000 steps (the warm-up, 50 episodes), those rows stay
+    # in the replay marked, and the margin teaches them alone, toward the teacher's move; the agent's own rows
+    # are left to TD (every earlier margin taught the agent's own states and lost the end)
+    peek_term_raster_50k_demo) params=("${PEEK[@]}" "${TERM[@]}" demo_steps:5000 "demo_teacher:'lookahead-2-seen'" aux_margin_coef:1.0); net=("${RASTER[@]}"); STEPS=50000 ;;
     # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
     peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
     # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and

@@ -59,6 +59,19 @@ Five switches reach past plain TD, all off by default:
   The replay holds the teacher's early play within the agent's own episodes, with no separate
   demonstration store; TD learns from it off-policy. Needs ``aux_gain_labels="peek"``;
   simulator-only, training only. Logged as ``rollout/teacher_share``.
+- ``demo_steps`` = D > 0 puts a teacher's episodes into the replay, as DQfD's demonstrations
+  (Hester et al. 2018): the first D env steps of training are played by ``demo_teacher``
+  (``"lookahead-2-seen"`` by default; any oracle of ``baselines.make_baseline``: ``greedy``,
+  ``lookahead-K`` and their ``-seen`` forms), built on each env of the DummyVecEnv and asked
+  for every move (no ε, no Q). Those rows are marked in the buffer (``Samples.demo``) and stay
+  there while the ring holds them (always, when ``buffer_size`` >= the run's steps). With
+  ``aux_margin_coef`` > 0 the margin loss then teaches only the marked rows, toward the action
+  the teacher took (DQfD's J_E on demonstration data), and only where the teacher saw something
+  to gain (its ``last_value`` > 0); the agent's own rows are left to TD. ``aux_margin_until``
+  still limits the rows. No priority bonus: PER ranks demonstrations like the rest.
+  Simulator-only (the teacher asks the env or its seen twin), training only; logged as
+  ``rollout/demo_moves``. Before D the updates (after ``learning_starts``) learn from the
+  teacher's play alone.
 - ``aux_gain_split=True`` (needs the gain head) splits Q into the first reward and the rest:
   the policy's Q is ``expm1(gain head) + E[Z]``, where the categorical head Z now learns the
   distribution of the return after the first reward, by TD on the target ``(R_n - r_t) +
@@ -74,6 +87,7 @@ Five switches reach past plain TD, all off by default:
 
 from __future__ import annotations
 
+import re
 from typing import Any, ClassVar
 
 import numpy as np
@@ -124,6 +138,7 @@ def _grid_cell(env) -> float | None:
 
 
 GAIN_LABEL_SOURCES = ("peek", "reward", "seen", "seen2")
+DEMO_TEACHER = re.compile(r"(greedy|lookahead-[1-4])(-seen)?")  # the oracles of baselines.make_baseline
 SIX_LABELS = ("peek", "seen", "seen2")  # six labels a rollout step: a teacher's argmax to follow
 
 
@@ -149,7 +164,8 @@ class Rainbow(MaskedAlgorithm, DQN):
                  aux_gain_coef: float = 0.0, aux_gain_labels: str = "peek", aux_gain_peek_fraction: float = 1.0,
                  aux_margin_coef: float = 0.0, aux_margin: float = 5.0, aux_margin_fade_score: float | None = None,
                  aux_margin_fade_steps: int = 10_000, aux_margin_until: float | None = None,
-                 explore_greedy: float = 0.0, aux_gain_split: bool = False, **kwargs) -> None:
+                 explore_greedy: float = 0.0, aux_gain_split: bool = False, demo_steps: int = 0,
+                 demo_teacher: str = "lookahead-2-seen", **kwargs) -> None:
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("optimizer_kwargs", {"eps": 1.5e-4})
         if isinstance(aux_gain_coef, bool) or not isinstance(aux_gain_coef, (int, float)) \
@@ -185,7 +201,12 @@ class Rainbow(MaskedAlgorithm, DQN):
         if explore_greedy > 0 and aux_gain_labels == "reward":
             raise ValueError(f"explore_greedy > 0 needs aux_gain_labels='peek' (or 'seen' / 'seen2': six labels a "
                              f"step, the teacher's action their argmax), got aux_gain_labels={aux_gain_labels!r}")
-        if aux_margin_coef > 0 and aux_gain_labels == "reward":
+        if isinstance(demo_steps, bool) or not isinstance(demo_steps, (int, np.integer)) or demo_steps < 0:
+            raise ValueError(f"demo_steps must be an integer >= 0, got {demo_steps!r}")
+        if not isinstance(demo_teacher, str) or not DEMO_TEACHER.fullmatch(demo_teacher):
+            raise ValueError(f"demo_teacher must name an oracle baseline: 'greedy', 'lookahead-K' (K in 1-4) or their "
+                             f"'-seen' forms, got {demo_teacher!r}")
+        if aux_margin_coef > 0 and aux_gain_labels == "reward" and not demo_steps:
             raise ValueError(f"aux_margin_coef > 0 needs aux_gain_labels='peek' (or 'seen' / 'seen2': six labels a "
                              f"step, the teacher's action their argmax), got aux_gain_labels={aux_gain_labels!r}")
         if not isinstance(aux_gain_split, bool):
@@ -206,6 +227,7 @@ class Rainbow(MaskedAlgorithm, DQN):
         self.aux_margin_fade_steps = int(aux_margin_fade_steps)
         self.aux_margin_until = None if aux_margin_until is None else float(aux_margin_until)
         self.explore_greedy = float(explore_greedy)
+        self.demo_steps, self.demo_teacher = int(demo_steps), demo_teacher
         self.margin_fade_start: int | None = None  # the env step the fade began (saved with the model)
         if self.aux_gain_coef > 0:
             policy_kwargs["aux_gain"] = True
@@ -262,7 +284,8 @@ class Rainbow(MaskedAlgorithm, DQN):
         return np.expm1(head.float().cpu().numpy())
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_peek_rng", "_teacher_rng", "_step_gains", "_seen_scenes"]
+        return [*super()._excluded_save_params(), "_peek_rng", "_teacher_rng", "_step_gains", "_seen_scenes",
+                "_demo_teachers"]
 
     def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1):
         self._step_gains = None
@@ -275,7 +298,42 @@ class Rainbow(MaskedAlgorithm, DQN):
             if self._uses_peek:
                 self.replay_buffer.stage_gains(gains)
             self._step_gains = gains
+        if self.num_timesteps < getattr(self, "demo_steps", 0):  # a model saved before the switch has none
+            actions, flags = self._demo_actions()
+            self.replay_buffer.stage_demo(flags)
+            self._n_demo = getattr(self, "_n_demo", 0) + len(actions)
+            return actions, actions
         return super()._sample_action(learning_starts, action_noise, n_envs)
+
+    def _dummy_envs(self, purpose: str) -> list:
+        """The envs of the training DummyVecEnv (under any VecEnv wrappers), for what acts in this process."""
+        venv = self.env
+        while not hasattr(venv, "envs") and hasattr(venv, "venv"):
+            venv = venv.venv
+        if not hasattr(venv, "envs"):
+            raise TypeError(f"{purpose} keeps a twin of each env in this process: it needs a DummyVecEnv, "
+                            f"got {type(venv).__name__}")
+        return venv.envs
+
+    def _demo_actions(self) -> tuple[np.ndarray, np.ndarray]:
+        """The teacher's move in each env (n_envs,), and whether it saw anything to gain (n_envs,) bool."""
+        teachers = getattr(self, "_demo_teachers", None)
+        if teachers is None:  # built lazily, and again after a load: the teachers are not saved
+            from ..baselines import make_baseline
+
+            teachers = self._demo_teachers = [make_baseline(self.demo_teacher, e)
+                                              for e in self._dummy_envs(f"demo_teacher={self.demo_teacher!r}")]
+        actions = np.array([t.act(obs) for t, obs in zip(teachers, self._last_obs)], dtype=np.int64)
+        flags = np.array([(t.last_value or 0.0) > 0 for t in teachers], dtype=bool)
+        return actions, flags
+
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        teachers = getattr(self, "_demo_teachers", None)
+        if teachers is not None:
+            for teacher, done in zip(teachers, dones):
+                if done:  # a new episode: forget the last one's memory (the seen twin)
+                    teacher.reset()
 
     def _explore_proposal(self, n_envs: int) -> np.ndarray:
         """A random action, or, at a share ``explore_greedy`` of the exploratory steps whose peek
@@ -293,7 +351,8 @@ class Rainbow(MaskedAlgorithm, DQN):
     @property
     def _uses_peek(self) -> bool:
         """Whether rollout steps ask the env's ``peek`` for labels (the gain head or the margin loss)."""
-        return self.aux_gain_labels in SIX_LABELS and (self.aux_gain_coef > 0 or self.margin_weight > 0)
+        label_margin = self.margin_weight > 0 and not getattr(self, "demo_steps", 0)  # demos: the taken action
+        return self.aux_gain_labels in SIX_LABELS and (self.aux_gain_coef > 0 or label_margin)
 
     def _peek_now(self) -> bool:
         """Whether this rollout step gets peek labels (always at a fraction of 1, drawing nothing)."""
@@ -320,15 +379,10 @@ class Rainbow(MaskedAlgorithm, DQN):
         """The six labels of env ``index`` from its ``SeenScene`` twin (kept in step with its obs)."""
         scenes = getattr(self, "_seen_scenes", None)
         if scenes is None:  # built lazily, and again after a load: the twins are not saved
-            venv = self.env
-            while not hasattr(venv, "envs") and hasattr(venv, "venv"):
-                venv = venv.venv
-            if not hasattr(venv, "envs"):
-                raise TypeError(f"aux_gain_labels={self.aux_gain_labels!r} keeps a twin of each env in this process: "
-                                f"it needs a DummyVecEnv, got {type(venv).__name__}")
             from ..baselines import SeenScene
 
-            scenes = self._seen_scenes = [SeenScene(e) for e in venv.envs]
+            scenes = self._seen_scenes = [SeenScene(e) for e in self._dummy_envs(
+                f"aux_gain_labels={self.aux_gain_labels!r}")]
         twin = scenes[index].sync(obs)
         n_act = int(self.action_space.n)
         if self.aux_gain_labels == "seen":
@@ -359,6 +413,8 @@ class Rainbow(MaskedAlgorithm, DQN):
         super().train(gradient_steps, batch_size)
         if getattr(self, "aux_margin_fade_score", None) is not None:
             self.logger.record("train/aux_margin_weight", self.margin_weight)
+        if getattr(self, "demo_steps", 0):
+            self.logger.record("rollout/demo_moves", getattr(self, "_n_demo", 0))
         if getattr(self, "explore_greedy", 0.0) > 0 and self._n_proposals:
             self.logger.record("rollout/teacher_share", getattr(self, "_n_teacher", 0) / self._n_proposals)
 
@@ -390,7 +446,9 @@ class Rainbow(MaskedAlgorithm, DQN):
             first = estimate if data.gains is None else th.where(th.isnan(data.gains[rows, taken]), estimate,
                                                                   data.gains[rows, taken])
             rewards = rewards - first.view_as(rewards)
-        if margin_coef > 0:
+        if margin_coef > 0 and getattr(self, "demo_steps", 0):
+            extras["aux_margin_loss"] = margin_coef * self._demo_margin_loss(logits, data)
+        elif margin_coef > 0:
             extras["aux_margin_loss"] = margin_coef * self._margin_loss(logits, data.gains,
                                                                         self._margin_rows(data.observations))
         target_probs = categorical_projection(next_probs, rewards, data.dones, data.discounts, self.q_net.support)
@@ -413,8 +471,6 @@ class Rainbow(MaskedAlgorithm, DQN):
         :param gains: (B, A) the peek labels, NaN in an unlabelled row
         :param rows: (B,) bool, the rows it may teach (``aux_margin_until``); None: all
         """
-        support = self.q_net.support
-        q = (logits.float().softmax(-1) * support).sum(-1)  # (B, A) expected Q
         labelled = ~th.isnan(gains).any(dim=1)
         g = gains.nan_to_num(0.0)
         best_gain = g.amax(dim=1, keepdim=True)
@@ -422,6 +478,26 @@ class Rainbow(MaskedAlgorithm, DQN):
         if rows is not None:
             teach = teach & rows
         best = g >= best_gain  # (B, A): every action that ties for the most is the teacher's
+        return self._large_margin(logits, best, teach)
+
+    def _demo_margin_loss(self, logits: th.Tensor, data) -> th.Tensor:
+        """DQfD's J_E on the demonstration rows (``Samples.demo``): toward the action the teacher
+        took, within ``aux_margin_until``'s rows (0 with no such row in the batch)."""
+        if data.demo is None:
+            return logits.new_zeros(())
+        teach = data.demo.to(logits.device)
+        rows = self._margin_rows(data.observations)
+        if rows is not None:
+            teach = teach & rows
+        taken = data.actions.view(-1).long()
+        best = th.nn.functional.one_hot(taken, logits.shape[1]).bool()  # (B, A)
+        return self._large_margin(logits, best, teach)
+
+    def _large_margin(self, logits: th.Tensor, best: th.Tensor, teach: th.Tensor) -> th.Tensor:
+        """mean over the ``teach`` rows of max_a [Q(s, a) + m [a not in best]] - max_{a in best} Q(s, a),
+        in atoms of the support; ``best`` (B, A) bool marks the teacher's actions."""
+        support = self.q_net.support
+        q = (logits.float().softmax(-1) * support).sum(-1)  # (B, A) expected Q
         margins = th.where(best, 0.0, self.aux_margin)
         excess = (q + margins).amax(dim=1) - q.masked_fill(~best, -th.inf).amax(dim=1)  # (B,) >= 0
         dz = float(support[-1] - support[0]) / (support.shape[0] - 1)
