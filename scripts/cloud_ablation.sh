@@ -98,6 +98,8 @@ case "$variant" in
     # in the replay marked, and the margin teaches them alone, toward the teacher's move; the agent's own rows
     # are left to TD (every earlier margin taught the agent's own states and lost the end)
     peek_term_raster_50k_demo) params=("${PEEK[@]}" "${TERM[@]}" demo_steps:5000 "demo_teacher:'lookahead-2-seen'" aux_margin_coef:1.0); net=("${RASTER[@]}"); STEPS=50000 ;;
+    # ... the control: the same teacher episodes in the replay, no margin (TD alone learns from them)
+    peek_term_raster_50k_demo_td) params=("${PEEK[@]}" "${TERM[@]}" demo_steps:5000 "demo_teacher:'lookahead-2-seen'"); net=("${RASTER[@]}"); STEPS=50000 ;;
     # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
     peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
     # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and

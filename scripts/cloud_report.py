@@ -52,6 +52,8 @@ SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "re
                                                "lookahead-2-seen's action as the margin's teacher, first 20 steps)",
            "peek_term_raster_50k_demo": "TD + simulator labels (peek) + teacher episodes (lookahead-2-seen's "
                                         "first 5000 steps, the margin's teacher)",
+           "peek_term_raster_50k_demo_td": "TD + simulator labels (peek) + teacher episodes (lookahead-2-seen's "
+                                           "first 5000 steps, no margin)",
            "peek_term_raster_pose": "TD + simulator labels (peek)",
            "peek_term_raster_tf2": "TD + simulator labels (peek)", "peek_term_raster_lr5": "TD + simulator labels (peek)",
            "peek_term_raster_seen2_margin": "TD + simulator labels (the seen twin's two-step values; lookahead-2-seen's "
@@ -95,6 +97,8 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_raster_50k_demo": "peek_term_raster_50k with DQfD's demonstrations: lookahead-2-seen plays "
                                             "the first 5000 steps, kept in the replay, the margin on them alone "
                                             "(demo_steps 5000, aux_margin_coef 1)",
+               "peek_term_raster_50k_demo_td": "peek_term_raster_50k with lookahead-2-seen's episodes in the first "
+                                               "5000 steps, kept in the replay, and no margin (demo_steps 5000)",
                "peek_term_raster_pose": "the raster default with the gain head reading the grid from the pose each "
                                         "action leads to (gain_reader='pose')",
                "peek_term_raster_tf2": "the raster default with an update every 2 env steps (4 in the default)",
