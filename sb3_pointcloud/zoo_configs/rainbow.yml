@@ -78,6 +78,9 @@ SearchCoverage-v0: &cpu
   # aux_gain_labels 'seen2' with aux_margin_coef 1 (lookahead-2-seen, the look-ahead on what the
   # observation shows, as the teacher) stays off: +14 at step 5, -11 at step 100, the area level
   # over 3 seeds, faded or not, in 25 % more CPU (results.md, "The seen twin as the teacher").
+  # demo_steps (DQfD's demonstrations: lookahead-2-seen plays the first 5000 steps) stays 0: with the
+  # margin on those rows 13 / 11 points behind, without it level, over 3 seeds each (results.md,
+  # "Demonstrations in the replay").
   aux_gain_coef: 1.0
   aux_gain_labels: 'peek'
   # raster_size=27: beside the point network, a bird's-eye grid of the points in the agent's
