@@ -14,7 +14,7 @@ cross-entropy a few per batch outweigh the rest: on the tiny test config the pol
 to turning in place (the figures: docs/results.md, "Rainbow and the side store"). The masks
 keep collisions out at run time, so nothing has to be learnt about them for the masked policy.
 
-Five switches reach past plain TD, all off by default:
+These switches reach past plain TD, all off by default:
 
 - ``aux_gain_coef`` > 0 adds a gain head to the policy (``aux_gain=True``) and the loss
   ``aux_gain_coef * mean (head(s)_a - log(1 + g_a))^2`` over the labelled actions, from the

@@ -79,7 +79,7 @@ SearchCoverage-v0: &cpu
   # observation shows, as the teacher) stays off: +14 at step 5, -11 at step 100, the area level
   # over 3 seeds, faded or not, in 25 % more CPU (results.md, "The seen twin as the teacher").
   # demo_steps (DQfD's demonstrations: lookahead-2-seen plays the first 5000 steps) stays 0: with the
-  # margin on those rows 13 / 11 points behind, without it level, over 3 seeds each (results.md,
+  # margin on those rows 12.8 / 11.5 points behind, without it level, over 3 seeds each (results.md,
   # "Demonstrations in the replay").
   aux_gain_coef: 1.0
   aux_gain_labels: 'peek'
