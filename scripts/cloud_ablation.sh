@@ -83,6 +83,8 @@ case "$variant" in
     # ... at the default's CPU cost: 30k env steps with an update every 2 (15k updates against the default's 12.5k
     # over 50k): a higher replay ratio, as data-efficient Rainbow uses, bought with fewer env steps and peeks
     peek_term_raster_30k_tf2) params=("${PEEK[@]}" "${TERM[@]}" train_freq:2); net=("${RASTER[@]}"); STEPS=30000 ;;
+    # ... at 40k env steps: 17.5k updates (1.4x the default's), about 1.2x its CPU: what the extra updates buy
+    peek_term_raster_40k_tf2) params=("${PEEK[@]}" "${TERM[@]}" train_freq:2); net=("${RASTER[@]}"); STEPS=40000 ;;
     # the new default (50k steps) with 1-step returns (3 in the default): 10- and 20-step returns lost the
     # first 10 steps most (45-46 points behind greedy at step 5, the default 23-30), so the other way
     peek_term_raster_50k_n1) params=(n_steps:1 "${PEEK[@]}" "${TERM[@]}"); net=("${RASTER[@]}"); STEPS=50000 ;;
