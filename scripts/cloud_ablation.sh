@@ -80,10 +80,10 @@ case "$variant" in
     # an update every 2 env steps (4 in the default): twice the updates on the same data (the snapshots
     # were still rising at 40k; half the updates, peek_term_tf8, lost area)
     peek_term_raster_tf2) params=("${PEEK[@]}" "${TERM[@]}" train_freq:2); net=("${RASTER[@]}") ;;
-    # ... at the default's CPU cost: 30k env steps with an update every 2 (15k updates against the default's 12.5k
-    # over 50k): a higher replay ratio, as data-efficient Rainbow uses, bought with fewer env steps and peeks
+    # ... at the default's CPU cost: 30k env steps with an update every 2 (12.5k updates after the 5k warm-up, against
+    # the default's 11.25k over 50k): a higher replay ratio, as data-efficient Rainbow uses, bought with fewer env steps and peeks
     peek_term_raster_30k_tf2) params=("${PEEK[@]}" "${TERM[@]}" train_freq:2); net=("${RASTER[@]}"); STEPS=30000 ;;
-    # ... at 40k env steps: 17.5k updates (1.4x the default's), about 1.2x its CPU: what the extra updates buy
+    # ... at 40k env steps: 17.5k updates (1.56x the default's), about 1.3x its CPU: what the extra updates buy
     peek_term_raster_40k_tf2) params=("${PEEK[@]}" "${TERM[@]}" train_freq:2); net=("${RASTER[@]}"); STEPS=40000 ;;
     # the new default (50k steps) with 1-step returns (3 in the default): 10- and 20-step returns lost the
     # first 10 steps most (45-46 points behind greedy at step 5, the default 23-30), so the other way

@@ -105,9 +105,9 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                                         "action leads to (gain_reader='pose')",
                "peek_term_raster_tf2": "the raster default with an update every 2 env steps (4 in the default)",
                "peek_term_raster_40k_tf2": "the raster default trained 40k env steps with an update every 2 (17.5k updates, "
-                                           "1.4x the default's)",
-               "peek_term_raster_30k_tf2": "the raster default trained 30k env steps with an update every 2 (15k updates, "
-                                           "the default 12.5k over 50k: about its CPU cost)",
+                                           "1.56x the default's)",
+               "peek_term_raster_30k_tf2": "the raster default trained 30k env steps with an update every 2 (12.5k updates "
+                                           "after the warm-up, the default 11.25k: about its CPU cost)",
                "peek_term_raster_lr5": "the raster default with learning rate 5e-4 (2.5e-4 in the default)",
                "peek_term_raster_seen2_margin": "the raster default with the gain head on lookahead-2-seen's two-step "
                                                 "values and DQfD's margin toward its action (aux_gain_labels='seen2', "
