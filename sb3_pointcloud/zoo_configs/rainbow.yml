@@ -53,6 +53,8 @@ SearchCoverage-v0: &cpu
   # (0.9 with the raster default: level in area, 5 points behind at step 100 over 3 seeds,
   # results.md, "Gamma 0.9")
   gamma: 0.95
+  # 4: an update every 2 env steps lost or was level over 3 seeds each (30k steps 348.8 / 298.3, 40k
+  # 346.2 / 293.9, as deployed; results.md, "Twice the replay ratio")
   train_freq: 4
   gradient_steps: 1
   target_update_interval: 2000
