@@ -105,6 +105,10 @@ case "$variant" in
     peek_term_raster_50k_demo) params=("${PEEK[@]}" "${TERM[@]}" demo_steps:5000 "demo_teacher:'lookahead-2-seen'" aux_margin_coef:1.0); net=("${RASTER[@]}"); STEPS=50000 ;;
     # ... the control: the same teacher episodes in the replay, no margin (TD alone learns from them)
     peek_term_raster_50k_demo_td) params=("${PEEK[@]}" "${TERM[@]}" demo_steps:5000 "demo_teacher:'lookahead-2-seen'"); net=("${RASTER[@]}"); STEPS=50000 ;;
+    # the new default (50k steps) with epsilon at 0 by 10k steps (exploration_fraction 0.2; 0.5 in the default, 0 at 25k):
+    # the gain head's peek labels teach reading on any state, so the exploration schedule, never varied in issue 23,
+    # may be paying for random moves after the head has made the greedy play worth learning from
+    peek_term_raster_50k_ef20) params=("${PEEK[@]}" "${TERM[@]}" exploration_fraction:0.2); net=("${RASTER[@]}"); STEPS=50000 ;;
     # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
     peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
     # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and
