@@ -109,6 +109,9 @@ case "$variant" in
     # the gain head's peek labels teach reading on any state, so the exploration schedule, never varied in issue 23,
     # may be paying for random moves after the head has made the greedy play worth learning from
     peek_term_raster_50k_ef20) params=("${PEEK[@]}" "${TERM[@]}" exploration_fraction:0.2); net=("${RASTER[@]}"); STEPS=50000 ;;
+    # ... and the other way, epsilon at 0 by 40k steps (exploration_fraction 0.8): ef20 lost a little early and at the end
+    # (346.8 / 297.5 as deployed against 350.5 / 301.0), so more random moves, not fewer
+    peek_term_raster_50k_ef80) params=("${PEEK[@]}" "${TERM[@]}" exploration_fraction:0.8); net=("${RASTER[@]}"); STEPS=50000 ;;
     # learning rate 5e-4 (2.5e-4 in the default): the same question at the default's cost
     peek_term_raster_lr5) params=("${PEEK[@]}" "${TERM[@]}" learning_rate:0.0005); net=("${RASTER[@]}") ;;
     # the margin toward a teacher the observation can follow: lookahead-2-seen (the look-ahead on the room and

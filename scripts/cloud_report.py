@@ -59,6 +59,7 @@ SIGNALS = {"base": "plain TD", "base_rerun": "plain TD", "term": "plain TD", "re
            "peek_term_raster_30k_tf2": "TD + simulator labels (peek)", "peek_term_raster_40k_tf2": "TD + simulator labels (peek)",
            "peek_term_raster_lr5": "TD + simulator labels (peek)",
            "peek_term_raster_50k_ef20": "TD + simulator labels (peek)",
+           "peek_term_raster_50k_ef80": "TD + simulator labels (peek)",
            "peek_term_raster_seen2_margin": "TD + simulator labels (the seen twin's two-step values; lookahead-2-seen's "
                                             "action as the margin's teacher)",
            "peek_term_raster_seen2_margin_fade": "TD + simulator labels (the seen twin's two-step values; "
@@ -112,6 +113,8 @@ DESCRIPTION = {"base": "plain TD, the old default (time limits bootstrap)",
                "peek_term_raster_lr5": "the raster default with learning rate 5e-4 (2.5e-4 in the default)",
                "peek_term_raster_50k_ef20": "peek_term_raster_50k with epsilon at 0 by 10k steps (exploration_fraction "
                                             "0.2; 0.5 in the default)",
+               "peek_term_raster_50k_ef80": "peek_term_raster_50k with epsilon at 0 by 40k steps (exploration_fraction "
+                                            "0.8; 0.5 in the default)",
                "peek_term_raster_seen2_margin": "the raster default with the gain head on lookahead-2-seen's two-step "
                                                 "values and DQfD's margin toward its action (aux_gain_labels='seen2', "
                                                 "aux_margin_coef 1)",
