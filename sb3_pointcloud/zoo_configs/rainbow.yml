@@ -58,8 +58,8 @@ SearchCoverage-v0: &cpu
   train_freq: 4
   gradient_steps: 1
   target_update_interval: 2000
-  # 0.5: epsilon at 0 by 10k steps (0.2) or by 40k (0.8) lost on each of 3 seeds, 346.8 / 297.5 and
-  # 346.5 / 297.0 as deployed (results.md, "The exploration schedule")
+  # 0.5: epsilon at 0 by 10k steps (0.2) or by 40k (0.8) did not gain over 3 seeds each, 346.8 / 297.5
+  # and 346.5 / 297.0 as deployed (results.md, "The exploration schedule")
   exploration_fraction: 0.5
   exploration_initial_eps: 1.0
   exploration_final_eps: 0.0
