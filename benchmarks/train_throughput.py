@@ -14,7 +14,7 @@ CPU preset, C51, PER, 3-step returns, masks, the env options) directly from the 
 - priorities: ``replay_buffer.update_priorities``;
 - other: callbacks, logging, SB3's loop.
 
-    python benchmarks/train_throughput.py --repeats 3 [--set aux_gain_peek_fraction=0.25] [--json out.json]
+    python benchmarks/train_throughput.py --repeats 3 [--set aux_gain_coef=0] [--json out.json]
 
 ``--n-envs N`` steps N envs in one DummyVecEnv and acts for all of them with one batched
 forward (masks per env); ``train_freq`` is divided by N, so that the updates per env step, and
@@ -136,7 +136,7 @@ def main() -> None:
                    help="envs stepped together, one batched forward to act (train_freq is divided by it)")
     p.add_argument("--set", action="append", type=_assignment, metavar="NAME=VALUE",
                    help="override one of the config's algorithm arguments (a Python literal), e.g. "
-                        "aux_gain_peek_fraction=0.25 (repeatable)")
+                        "aux_gain_coef=0 (repeatable)")
     p.add_argument("--json", default=None)
     args = p.parse_args()
     if args.n_envs < 1:

@@ -79,7 +79,7 @@ def _greedy_choice(mask: np.ndarray, peek) -> tuple[int, float]:
 class GreedyOracle(Baseline):
     """The oracles (this, ``Lookahead`` and their ``-seen`` forms) keep in ``last_value`` what
     their last choice was worth to them: its peek (greedy) or its best path's total (look-ahead).
-    A teacher (``Rainbow(demo_steps=...)``) reads it: 0 means the rule had nothing to take."""
+    0 means the rule had nothing to take."""
 
     name = "greedy"
     last_value: float | None = None

@@ -47,8 +47,6 @@ class Samples:
     :param next_action_masks: (B, A) bool, the legal actions at ``next_observations``
     :param gains: (B, A) the one-step reward of each action at ``observations``, NaN where no
         label is known (only with the buffer's ``gain_labels``)
-    :param demo: (B,) bool, the rows a teacher played (staged with ``stage_demo``); False for
-        side-store samples. None from a buffer saved before the field
     """
 
     observations: th.Tensor
@@ -61,7 +59,6 @@ class Samples:
     indices: np.ndarray | None = None
     next_action_masks: th.Tensor | None = None
     gains: th.Tensor | None = None
-    demo: th.Tensor | None = None
 
 
 # ----------------------------------------------------------------------------- observations
@@ -408,9 +405,6 @@ class PointCloudReplayBuffer(ReplayBuffer):
         # "peek" labels: (T, n_envs, A), NaN until staged; the next add() takes the staged row.
         self.gains = np.full((*lead, self.n_actions), np.nan, dtype=np.float32) if gain_labels == "peek" else None
         self._staged_gains: np.ndarray | None = None
-        # Rows a teacher played (the algorithm's demonstrations): False until staged.
-        self.demo = np.zeros(lead, dtype=bool)
-        self._staged_demo: np.ndarray | None = None
 
     @property
     def beta(self) -> float | None:
@@ -442,10 +436,6 @@ class PointCloudReplayBuffer(ReplayBuffer):
             staged = self._staged_gains
             self.gains[self.pos] = np.nan if staged is None else staged
             self._staged_gains = None
-        if getattr(self, "demo", None) is not None:  # a buffer pickled before the field has none
-            staged = getattr(self, "_staged_demo", None)
-            self.demo[self.pos] = False if staged is None else staged
-            self._staged_demo = None
         if self.per is not None:
             self.per.add(self.pos * self.n_envs + np.arange(self.n_envs))
         self.pos += 1
@@ -459,14 +449,6 @@ class PointCloudReplayBuffer(ReplayBuffer):
         if gains.shape != (self.n_envs, self.n_actions):
             raise ValueError(f"gains must have shape ({self.n_envs}, {self.n_actions}), got {gains.shape}")
         self._staged_gains = gains
-
-    def stage_demo(self, flags: np.ndarray) -> None:
-        """(n_envs,) bool: whether each env's next ``add`` is a teacher's move (a demonstration)."""
-        flags = np.asarray(flags)
-        if flags.shape != (self.n_envs,) or flags.dtype != bool:
-            raise ValueError(f"demo flags must be a bool array of shape ({self.n_envs},), got {flags.dtype} "
-                             f"{flags.shape}")
-        self._staged_demo = flags.copy()
 
     def add_illegal(self, obs: np.ndarray, action: int, reward: float) -> None:
         """Store (obs, illegal action, reward, next_obs = obs, done = 1) in the side store."""
@@ -507,8 +489,6 @@ class PointCloudReplayBuffer(ReplayBuffer):
         t = self._torch
         column = ("actions", "dones", "rewards", "discounts", "weights")
         gains = {"gains": t(cat["gains"])} if "gains" in cat else {}
-        if "demo" in cat:
-            gains["demo"] = th.as_tensor(cat["demo"], device=self.device)
         return Samples(
             observations=t(cat["observations"]),
             next_observations=t(cat["next_observations"]),
@@ -540,8 +520,7 @@ class PointCloudReplayBuffer(ReplayBuffer):
                        rewards=t(s["rewards"][:, None]), discounts=t(s["discounts"][:, None]),
                        weights=t(s["weights"][:, None]),
                        next_action_masks=th.as_tensor(s["next_action_masks"], device=self.device),
-                       gains=t(s["gains"]) if "gains" in s else None,
-                       demo=th.as_tensor(s["demo"], device=self.device) if "demo" in s else None)
+                       gains=t(s["gains"]) if "gains" in s else None)
 
     def _main_samples(self, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None,
                       weights: np.ndarray) -> dict[str, np.ndarray]:
@@ -560,8 +539,6 @@ class PointCloudReplayBuffer(ReplayBuffer):
             "weights": weights,
             "next_action_masks": masks,
         }
-        if getattr(self, "demo", None) is not None:
-            out["demo"] = self.demo[rows, envs]
         if self.gain_labels == "peek":
             out["gains"] = self.gains[rows, envs]
         elif self.gain_labels == "reward":
@@ -583,5 +560,4 @@ class PointCloudReplayBuffer(ReplayBuffer):
             "weights": np.ones(k, np.float32),
             "next_action_masks": np.ones((k, self.n_actions), dtype=bool),  # terminal: never used
             **({"gains": np.full((k, self.n_actions), np.nan, np.float32)} if self.gain_labels else {}),
-            **({"demo": np.zeros(k, dtype=bool)} if getattr(self, "demo", None) is not None else {}),
         }

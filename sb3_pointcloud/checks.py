@@ -55,3 +55,10 @@ def check_algorithm_kwargs(kwargs: dict) -> None:
     if freq is not None:
         n = freq[0] if isinstance(freq, tuple) and len(freq) == 2 else freq
         check_number("train_freq", n, 1, integer=True)
+
+
+def check_choice(name: str, value, choices):
+    """``value`` if it is one of ``choices``, else ValueError naming them."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+    return value

@@ -19,11 +19,11 @@ import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from search_coverage_envs.contract import N_ACTIONS, ObsLayout, next_pose
+from search_coverage_envs.contract import ObsLayout
 
 from .arch import ArchSpec
 from .checks import check_bool, check_number
-from .point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn, rasterise, to_pose_frame
+from .point_ops import GroupedMaxMLP, farthest_point_sample, gather, grouped_max_mlp_reference, knn, rasterise
 
 # Coordinates and heading sit at the same channels in every layout of the contract; validity
 # is always the last channel. The other channels (classes, trail, time) are plain features.
@@ -166,19 +166,6 @@ class OffsetAttention(nn.Module):
 # the points in the agent's frame (egocentric; its effect on learning: docs/results.md).
 CPU_PRESET = {"arch": "Cs32h4", "k": 20, "embed_dim": 32, "block_dims": (64,), "attn_dim": 64, "egocentric": True}
 PAPER_PRESET = {"arch": "Cs256s128h8", "k": 32, "embed_dim": 64, "block_dims": (128, 256), "attn_dim": 256}
-
-
-def action_pose_changes(cell: float) -> tuple[tuple[float, float, int], ...]:
-    """Where each action leads, in the agent's frame: (dx, dy) in normalised units, with ``cell``
-    the length of one grid cell in them (1 / half the grid's longer side), and the quarter turns
-    counter-clockwise; from the env's own :func:`next_pose` at heading 0 (+x), so it follows the
-    contract. A move that the masks refuse has a pose all the same."""
-    check_number("cell", cell, 0, low_open=True)
-    changes = []
-    for a in range(N_ACTIONS):
-        x, y, h = next_pose((0, 0, 0), a)
-        changes.append((float(x) * cell, float(y) * cell, int(h)))
-    return tuple(changes)
 
 
 def _to_agent_frame(obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -375,25 +362,6 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         # The agent's row (row 0, always the first centroid) keeps the pose explicit.
         out = th.cat([_masked_max(x, mask), x[:, 0]], dim=-1)  # (B, 2D)
         return out if grid is None else th.cat([out, grid.to(out.dtype)], dim=-1)  # (B, 2D + raster_dim)
-
-    def raster_at_poses(self, observations: th.Tensor, changes) -> th.Tensor:
-        """(B, N, C_in) -> (B, A, raster_dim): the raster's CNN on the cloud as the pose each of the
-        A ``changes`` (:func:`action_pose_changes`) leads to would see it, one grid per pose, all
-        in one batch. What a move reveals lies ahead of the pose it leads to, so a reader of
-        these features can be the same for every action (the ``pose`` gain reader)."""
-        if self.raster is None:
-            raise ValueError("raster_at_poses needs the raster branch: build the extractor with raster_size > 0")
-        if observations.dim() != 3:
-            raise ValueError(f"observations must be (B, N, C), got {tuple(observations.shape)}")
-        with th.autocast("cpu", dtype=th.bfloat16, enabled=self.bf16 and observations.device.type == "cpu"):
-            mask = observations[..., -1] > 0.5
-            n_eff = max(int(mask.sum(1).max()), 1)
-            obs, mask = observations[:, :n_eff], mask[:, :n_eff]
-            ego = _to_agent_frame(obs)[1]
-            b, a = obs.shape[0], len(changes)
-            moved = th.cat([to_pose_frame(ego, *c) for c in changes])  # (A * B, N, 3), pose-major
-            grid = self.raster(obs.repeat(a, 1, 1), moved, mask.repeat(a, 1))  # (A * B, raster_dim)
-        return grid.float().view(a, b, -1).transpose(0, 1)  # (B, A, raster_dim)
 
     def _grid_features(self, obs: th.Tensor) -> th.Tensor:
         """Without the point network: the raster beside the agent row's embedding."""

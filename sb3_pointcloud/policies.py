@@ -19,7 +19,7 @@ from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
 from .checks import check_bool, check_number
-from .extractor import NeighbourCache, PointCloudExtractor, action_pose_changes
+from .extractor import NeighbourCache, PointCloudExtractor
 
 DEFAULT_NET_ARCH = [256]
 
@@ -80,14 +80,6 @@ class DuelingHead(nn.Module):
     def forward(self, features: th.Tensor) -> th.Tensor:
         return self._combine(features, self.advantage(features))
 
-    def forward_with_hidden(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """The output (B, A, n_out) and the advantage stream's last hidden layer (B, H), from one
-        pass: what ``gain_reader='advantage'`` reads."""
-        if len(self.advantage) < 2:
-            raise ValueError("the advantage stream has no hidden layer: give net_arch at least one width")
-        hidden = self.advantage[:-1](features)  # (B, H), after the activation
-        return self._combine(features, self.advantage[-1](hidden)), hidden
-
     def _combine(self, features: th.Tensor, advantage: th.Tensor) -> th.Tensor:
         a = advantage.view(-1, self.n_actions, self.n_out)  # (B, A, n_out)
         if not self.dueling:
@@ -140,57 +132,14 @@ class C51Network(QNetwork):
 
     With ``aux_gain=True`` it also has a gain head on the same features: ``logits_and_gains``
     gives the logits and (B, A) predictions of log(1 + the reward each action would bring),
-    trained as an auxiliary loss (Rainbow's ``aux_gain_coef``); acting never reads it, unless
-    ``gain_split=True``: then the categorical head is the distribution of the return *after*
-    the first reward, and the Q that acting reads is the gain head's expm1 (that reward) plus
-    its expectation (Rainbow's ``aux_gain_split``).
-
-    ``gain_reader`` says what the gain head reads: ``"features"`` (the default), the shared
-    features, six outputs; ``"pose"``, the extractor's raster CNN on the cloud as seen from the
-    pose each action leads to (:meth:`PointCloudExtractor.raster_at_poses`), one shared output
-    per pose. It needs the raster branch and ``gain_pose_cell``, one grid cell in the
-    observation's normalised units (Rainbow fills it in from the env's ``grid_shape``);
-    ``"advantage"``, a linear readout of the advantage stream's last hidden layer, so that the
-    gain loss shapes the very layer the advantages are read from (it needs ``net_arch``).
+    trained as an auxiliary loss (Rainbow's ``aux_gain_coef``); acting never reads it.
     """
 
-    GAIN_READERS = ("features", "pose", "advantage")
-
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
-                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, gain_split: bool = False,
-                 gain_reader: str = "features", gain_pose_cell: float | None = None, **kwargs) -> None:
+                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.dueling = dueling
-        for name, value in (("aux_gain", aux_gain), ("gain_split", gain_split)):
-            if not isinstance(value, bool):
-                raise ValueError(f"{name} must be True or False, got {value!r}")
-        if gain_split and not aux_gain:
-            raise ValueError("gain_split=True reads the gain head: build it with aux_gain=True")
-        if gain_reader not in self.GAIN_READERS:
-            raise ValueError(f"gain_reader must be one of {self.GAIN_READERS}, got {gain_reader!r}")
-        self.pose_changes = None
-        if gain_reader == "pose":
-            if not aux_gain:
-                raise ValueError("gain_reader='pose' is the gain head's reader: build it with aux_gain=True "
-                                 "(Rainbow: aux_gain_coef > 0)")
-            if getattr(self.features_extractor, "raster", None) is None:
-                raise ValueError("gain_reader='pose' reads the extractor's raster: use PointCloudExtractor with "
-                                 "raster_size > 0")
-            if gain_pose_cell is None:
-                raise ValueError("gain_reader='pose' needs gain_pose_cell, one grid cell in the observation's units "
-                                 "(1 / half the grid's longer side)")
-            self.pose_changes = action_pose_changes(gain_pose_cell)
-        elif gain_pose_cell is not None:
-            raise ValueError(f"gain_pose_cell is for gain_reader='pose', got gain_reader={gain_reader!r}")
-        if gain_reader == "advantage":
-            if not aux_gain:
-                raise ValueError("gain_reader='advantage' is the gain head's reader: build it with aux_gain=True "
-                                 "(Rainbow: aux_gain_coef > 0)")
-            if not self.net_arch:
-                raise ValueError(f"gain_reader='advantage' reads the advantage stream's hidden layer: net_arch "
-                                 f"needs at least one width, got net_arch={self.net_arch!r}")
-        self.aux_gain, self.gain_split = aux_gain, gain_split
-        self.gain_reader, self.gain_pose_cell = gain_reader, gain_pose_cell
+        self.aux_gain = check_bool("aux_gain", aux_gain)
         check_number("n_atoms", n_atoms, 2, integer=True)
         check_number("v_min", v_min)
         check_number("v_max", v_max)
@@ -200,14 +149,8 @@ class C51Network(QNetwork):
         self.q_net = DuelingHead(self.features_dim, _check_discrete(self.action_space), n_atoms, self.net_arch,
                                  self.activation_fn, spectral_norm, dueling)
         self.register_buffer("support", th.linspace(self.v_min, self.v_max, n_atoms))  # (Z,)
-        if gain_reader == "pose":  # one reader for every pose: (B, A, raster_dim) -> (B, A, 1)
-            self.gain_head = _stream(self.features_extractor.raster.dim, self.net_arch, 1,
-                                     self.activation_fn, spectral=False)
-        elif gain_reader == "advantage":  # the advantage stream's last hidden layer (B, H) -> (B, A)
-            self.gain_head = nn.Linear(self.net_arch[-1], _check_discrete(self.action_space))
-        else:
-            self.gain_head = _stream(self.features_dim, self.net_arch, _check_discrete(self.action_space),
-                                     self.activation_fn, spectral=False) if aux_gain else None
+        self.gain_head = _stream(self.features_dim, self.net_arch, _check_discrete(self.action_space),
+                                 self.activation_fn, spectral=False) if aux_gain else None
 
     def logits(self, obs: th.Tensor) -> th.Tensor:
         return self.q_net(self.extract_features(obs, self.features_extractor))  # (B, A, Z)
@@ -217,39 +160,19 @@ class C51Network(QNetwork):
         if self.gain_head is None:
             raise ValueError("this network has no gain head: build it with aux_gain=True")
         features = self.extract_features(obs, self.features_extractor)
-        if self.pose_changes is not None:
-            poses = self.features_extractor.raster_at_poses(obs.float(), self.pose_changes)  # (B, A, raster_dim)
-            return self.q_net(features), self.gain_head(poses).squeeze(-1)
-        if self.gain_reader == "advantage":
-            logits, hidden = self.q_net.forward_with_hidden(features)
-            return logits, self.gain_head(hidden)
         return self.q_net(features), self.gain_head(features)
 
-    def expected(self, logits: th.Tensor, gains: th.Tensor | None = None) -> th.Tensor:
-        """The expected Q (B, A) of logits (B, A, Z); with ``gain_split``, plus expm1 of the gain
-        head's (B, A) prediction ``gains`` (the first reward)."""
-        q = (logits.softmax(dim=-1) * self.support).sum(-1)  # (B, A)
-        return q + th.expm1(gains.to(q.dtype)) if self.gain_split else q
+    def expected(self, logits: th.Tensor) -> th.Tensor:
+        """The expected Q (B, A) of logits (B, A, Z)."""
+        return (logits.softmax(dim=-1) * self.support).sum(-1)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
-        if self.gain_split:
-            return self.expected(*self.logits_and_gains(obs))
         return self.expected(self.logits(obs))  # (B, A)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        params = {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
-                  "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
-                  "aux_gain": self.aux_gain}
-        return {**params, **_gain_options(self)}
-
-
-def _gain_options(obj) -> dict[str, Any]:
-    """The gain head's options that differ from the defaults: only those, so that a model saved
-    with them off holds the same data as before they existed."""
-    out = {"gain_split": True} if obj.gain_split else {}
-    if obj.gain_reader != "features":
-        out.update(gain_reader=obj.gain_reader, gain_pose_cell=obj.gain_pose_cell)
-    return out
+        return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
+                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
+                "aux_gain": self.aux_gain}
 
 
 class NeighbourPolicyMixin:
@@ -321,29 +244,33 @@ class DuelingQRDQNPolicy(NeighbourPolicyMixin, QRDQNPolicy):
 
 
 class C51Policy(NeighbourPolicyMixin, DQNPolicy):
-    """Categorical (C51) dueling policy; support [v_min, v_max] (paper: 0, 415) with n_atoms atoms."""
+    """Categorical (C51) dueling policy over the point-cloud extractor.
+
+    :param n_atoms: atoms of the return distribution
+    :param v_min: the support's lower end (paper: 0)
+    :param v_max: the support's upper end (paper: 415)
+    :param spectral_norm: spectral norm on each stream's first layer
+    :param dueling: value and advantage streams (False: one stream)
+    :param aux_gain: build the gain head (Rainbow sets it from ``aux_gain_coef``)
+    :param kwargs: SB3's DQNPolicy arguments (``net_arch``, ``features_extractor_kwargs``, ...)
+    """
 
     def __init__(self, *args, n_atoms: int = 51, v_min: float = 0.0, v_max: float = 415.0,
-                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, gain_split: bool = False,
-                 gain_reader: str = "features", gain_pose_cell: float | None = None, **kwargs) -> None:
+                 spectral_norm: bool = True, dueling: bool = True, aux_gain: bool = False, **kwargs) -> None:
         self.n_atoms, self.v_min, self.v_max, self.spectral_norm = n_atoms, v_min, v_max, spectral_norm
-        self.dueling, self.aux_gain, self.gain_split = dueling, aux_gain, gain_split
-        self.gain_reader, self.gain_pose_cell = gain_reader, gain_pose_cell
-        super().__init__(*args, **_defaults(kwargs, spectral_norm=spectral_norm, dueling=dueling, aux_gain=aux_gain,
-                                            gain_split=gain_split))
+        self.dueling, self.aux_gain = dueling, aux_gain
+        super().__init__(*args, **_defaults(kwargs, spectral_norm=spectral_norm, dueling=dueling, aux_gain=aux_gain))
 
     def make_q_net(self) -> C51Network:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
         return C51Network(**net_args, n_atoms=self.n_atoms, v_min=self.v_min, v_max=self.v_max,
-                          spectral_norm=self.spectral_norm, dueling=self.dueling, aux_gain=self.aux_gain,
-                          gain_split=self.gain_split, gain_reader=self.gain_reader,
-                          gain_pose_cell=self.gain_pose_cell).to(self.device)
+                          spectral_norm=self.spectral_norm, dueling=self.dueling,
+                          aux_gain=self.aux_gain).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        params = {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
-                  "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
-                  "aux_gain": self.aux_gain}
-        return {**params, **_gain_options(self)}
+        return {**super()._get_constructor_parameters(), "n_atoms": self.n_atoms, "v_min": self.v_min,
+                "v_max": self.v_max, "spectral_norm": self.spectral_norm, "dueling": self.dueling,
+                "aux_gain": self.aux_gain}
 
 
 class _GenericC51(C51Policy):

@@ -38,22 +38,6 @@ def test_peek_labels_of_the_action_taken_equal_the_reward_it_brought():
     assert "train/aux_gain_loss" in model.logger.name_to_value
 
 
-def test_a_peek_fraction_labels_about_that_share_of_steps_and_each_label_is_right():
-    model = Rainbow("PointCloudPolicy", _env(n_envs=1), aux_gain_coef=1.0, aux_gain_peek_fraction=0.25, **TINY)
-    model.learn(400)
-    buf = model.replay_buffer
-    gains, actions, rewards = buf.gains[: buf.pos, 0], buf.actions[: buf.pos, 0], buf.rewards[: buf.pos, 0]
-    labelled = ~np.isnan(gains).any(axis=-1)
-    assert np.isnan(gains[~labelled]).all()  # a row is labelled whole or not at all
-    # 400 draws at p = 0.25: mean 100, sd 8.7; outside [60, 140] is beyond 4.5 sd
-    assert 60 <= labelled.sum() <= 140, labelled.sum()
-    taken = np.take_along_axis(gains[labelled], actions[labelled][:, None], axis=-1)[:, 0]
-    np.testing.assert_allclose(taken, rewards[labelled], rtol=1e-6)
-    again = Rainbow("PointCloudPolicy", _env(n_envs=1), aux_gain_coef=1.0, aux_gain_peek_fraction=0.25, **TINY)
-    again.learn(400)  # the same seed draws the same steps
-    np.testing.assert_array_equal(np.isnan(again.replay_buffer.gains[: buf.pos, 0]).any(axis=-1), ~labelled)
-
-
 def _buffer(labels):
     return PointCloudReplayBuffer(50, SPACE, ACT, device="cpu", n_steps=1, gain_labels=labels)
 
@@ -159,11 +143,11 @@ def test_the_switch_off_builds_no_head_and_no_labels():
 
 
 @pytest.mark.parametrize("kw, match", [
-    ({"aux_gain_coef": -1.0}, "aux_gain_coef must be a finite number >= 0"),
-    ({"aux_gain_coef": float("nan")}, "aux_gain_coef must be a finite number >= 0"),
-    ({"aux_gain_coef": True}, "aux_gain_coef must be a finite number >= 0"),
-    ({"aux_gain_coef": "1"}, "aux_gain_coef must be a finite number >= 0"),
-    ({"aux_gain_coef": 1.0, "aux_gain_labels": "oracle"}, "aux_gain_labels must be 'peek' or 'reward'"),
+    ({"aux_gain_coef": -1.0}, "aux_gain_coef must be >= 0.0, got -1.0"),
+    ({"aux_gain_coef": float("nan")}, "aux_gain_coef must be a finite number, got nan"),
+    ({"aux_gain_coef": True}, "aux_gain_coef must be a finite number, got True"),
+    ({"aux_gain_coef": "1"}, "aux_gain_coef must be a finite number, got '1'"),
+    ({"aux_gain_coef": 1.0, "aux_gain_labels": "oracle"}, "aux_gain_labels must be one of 'peek', 'reward', got 'oracle'"),
 ])
 def test_bad_aux_settings_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):
