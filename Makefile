@@ -30,24 +30,15 @@ bench: $(STAMP)
 	$(PY) benchmarks/learner_update.py
 	$(PY) benchmarks/replay_memory.py
 
-# The main job: train the shipped CPU preset (zoo_configs/rainbow.yml) for SEEDS (checkpoints,
-# resumable: rerun the same command after a kill), then the paper's protocol (100 layouts x 100
-# steps) on each seed's final model, plain play (results/main_seeds/seed<S>), the report over
-# seeds against greedy (results/baselines; rliable IQM, probability of improvement), and the
-# same with the test-time gain-first rule at 4 points (results/main_seeds_gain_first).
+# The main job (python -m sb3_pointcloud main-job): train the shipped default (zoo_configs/rainbow.yml)
+# for SEEDS, one process per core and one torch thread each, resumable (rerun after a kill); then
+# the protocol (100 layouts x 100 steps) for each seed's final model and for greedy, and one table
+# (steps 5, 20, 50, 100 and the area, each seed's CPU-minutes). Everything goes to runs/main
+# (ignored by git). `make train SEEDS=0 STEPS=6000` is the smoke test.
 SEEDS ?= 0 1 2 3 4
-EVAL      = $(PY) -m sb3_pointcloud evaluate --env SearchCoverage-v0 --episodes 100 --steps 100 --overwrite
-# The seeds train two at a time, one per core (one thread each: small tensors gain little from a
-# second one; more processes than cores only stretch each run's CPU time).
+OUT   ?= runs/main
 train: $(STAMP)
-	mkdir -p logs
-	printf '%s\n' $(SEEDS) | xargs -P 2 -I{} sh -c 'STEPS=$(STEPS) PY=$(PY) bash scripts/main_seeds.sh {} > logs/main_seed{}.log 2>&1'
-	PY=$(PY) bash scripts/eval_seeds.sh $(SEEDS)
-	$(PY) scripts/main_report.py results/baselines $(foreach s,$(SEEDS),results/main_seeds/seed$(s)) \
-		--reference greedy --models '*seed*' --out results/main_seeds
-	for s in $(SEEDS); do $(EVAL) --gain-first 4 --agents logs/main_seeds/seed$$s.zip --out results/main_seeds_gain_first/seed$$s; done
-	$(PY) scripts/main_report.py results/baselines $(foreach s,$(SEEDS),results/main_seeds_gain_first/seed$(s)) \
-		--reference greedy --models '*seed*' --out results/main_seeds_gain_first
+	$(PY) -m sb3_pointcloud main-job --seeds $(SEEDS) --steps $(STEPS) --out $(OUT)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

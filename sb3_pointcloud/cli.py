@@ -191,10 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--overwrite", action="store_true", help="replace the files already in --out")
     r.set_defaults(func=cmd_record_episode)
 
-    from . import study, study_report
+    from . import main_job, report, study, study_report
 
     study.add_parser(sub)
     study_report.add_parser(sub)
+    report.add_parser(sub)
+    main_job.add_parser(sub)
     return p
 
 
@@ -219,10 +221,18 @@ def run_zoo(command: str, argv: list[str]) -> int:
     try:
         with patched_zoo(inference=True, masked=not unmasked):
             if command == "enjoy":
+                from gymnasium.error import DependencyNotInstalled
                 from rl_zoo3.enjoy import enjoy
 
                 sys.argv = ["sb3-pointcloud enjoy", *argv]
-                enjoy()
+                try:
+                    enjoy()
+                except DependencyNotInstalled as err:
+                    if "pygame" not in str(err):
+                        raise
+                    raise SystemExit("enjoy shows the episode in a pygame window: pip install 'sb3-pointcloud[render]' "
+                                     "(pygame), or pass --no-render; without a screen, record-episode draws it to "
+                                     "files") from None
                 return 0
             import importlib.util
             import runpy

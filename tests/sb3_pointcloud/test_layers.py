@@ -17,7 +17,7 @@ FLOORS = {
         "algorithms.masked", "algorithms.registry", "__init__"},
     1: {"zoo", "zoo.registry", "zoo.patches"},
     2: {"evaluation", "diagnostics", "experiment", "study", "study.sampler", "study.settings", "study.storage",
-        "study.trial", "study.worker", "study_report"},
+        "study.trial", "study.worker", "study_report", "report", "main_job"},
     3: {"cli", "__main__"},
 }
 FLOOR_OF = {m: f for f, ms in FLOORS.items() for m in ms}
