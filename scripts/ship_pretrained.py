@@ -56,8 +56,12 @@ def main() -> int:
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(os.path.join(tmp, a.env))
     strip_optimizer(model, os.path.join(tmp, f"{a.env}.zip"))
-    for name in ("config.yml", "args.yml"):
-        shutil.copy2(os.path.join(stats, name), os.path.join(tmp, a.env, name))
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+    for name in ("config.yml", "args.yml"):  # paths inside the checkout become relative to it
+        with open(os.path.join(stats, name)) as fh:
+            text = fh.read().replace(root, "")
+        with open(os.path.join(tmp, a.env, name), "w") as fh:
+            fh.write(text)
     shutil.rmtree(dest, ignore_errors=True)
     os.replace(tmp, dest)
     size = os.path.getsize(os.path.join(dest, f"{a.env}.zip"))

@@ -100,3 +100,36 @@ def test_record_episode_reads_the_models_memory_options(tmp_path):
     out = tmp_path / "ep"
     assert main(["record-episode", "--agent", MODEL, "--steps", "6", "--out", str(out)]) == 0
     assert (out / "trajectory.png").stat().st_size > 0 and (out / "episode.gif").stat().st_size > 0
+
+
+def test_rainbow_load_predicts_with_the_envs_masks():
+    """The SB3-style call the README shows: ``Rainbow.load`` + ``predict(obs, action_masks=...)``."""
+    import gymnasium as gym
+
+    import search_coverage_envs  # noqa: F401
+    from sb3_pointcloud import CollisionFreeWrapper, Rainbow
+    from sb3_pointcloud.model_files import model_env_options
+
+    model = Rainbow.load(MODEL, device="cpu")
+    env = CollisionFreeWrapper(gym.make("SearchCoverage-v0", max_episode_steps=100, **model_env_options(MODEL, 100)))
+    obs, _ = env.reset(seed=4321)
+    done, steps = False, 0
+    while not done:
+        action, _ = model.predict(obs, deterministic=True, action_masks=env.action_masks())
+        obs, _, term, trunc, info = env.step(int(action))  # the wrapper refuses an illegal action
+        done, steps = term or trunc, steps + 1
+    assert steps == 100 and not info["collided"] and info["targets_found"] >= 1
+
+
+def test_shipped_config_matches_the_shipped_model_and_names_no_machine_path():
+    import yaml
+
+    folder = os.path.join(RUN, "SearchCoverage-v0")
+    for name in ("config.yml", "args.yml"):
+        text = open(os.path.join(folder, name)).read()
+        assert "/work/" not in text and "/home/" not in text and "/root/" not in text, name
+    config = dict(yaml.load(open(os.path.join(folder, "config.yml")), Loader=yaml.UnsafeLoader))
+    args = dict(yaml.load(open(os.path.join(folder, "args.yml")), Loader=yaml.UnsafeLoader))
+    assert config["n_timesteps"] == args["n_timesteps"] == 50000  # the model trained 50k steps
+    average = next(c for c in config["callback"] if "sb3_pointcloud.callbacks.WeightAverage" in c)
+    assert average["sb3_pointcloud.callbacks.WeightAverage"]["deploy"] == 0.998  # the zip is that average

@@ -2,7 +2,7 @@
 - - - algo
     - rainbow
   - - conf_file
-    - /work/exp25b/sb3_pointcloud/zoo_configs/rainbow.yml
+    - sb3_pointcloud/zoo_configs/rainbow.yml
   - - device
     - auto
   - - env

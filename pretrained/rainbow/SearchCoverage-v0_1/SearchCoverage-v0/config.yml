@@ -14,6 +14,7 @@
           decays:
           - 0.998
           - 0.9995
+          deploy: 0.998
   - - env_kwargs
     - max_episode_steps: 100
       time_feature: true
@@ -39,7 +40,7 @@
   - - n_steps
     - 3
   - - n_timesteps
-    - 40000.0
+    - 50000.0
   - - policy
     - PointCloudPolicy
   - - policy_kwargs
