@@ -19,7 +19,8 @@ only; the agent never sees it, and peeking changes nothing (the step reuses the 
   states with some gain where the head's legal argmax gains the most, and its within-state
   correlation with the gains.
 
-    python scripts/early_play.py --agents logs/main_seeds/seed0.zip greedy --seed 1000 --episodes 20
+    record = play_with_gains(load_agent(path, env), env, episodes=20, steps=100, seed=1000)
+    reading_stats(record, tuple(a.name for a in Action))
 """
 
 from __future__ import annotations

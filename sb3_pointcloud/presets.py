@@ -3,7 +3,7 @@
 - ``TINY_ENV`` / ``TINY_EXTRACTOR``: a 40 x 24 sensor and a narrow net, for tests of behaviour
   (seconds per model);
 - ``TINY_LEARNING_*``: the tiny learning check (``tests/sb3_pointcloud/test_learning.py``,
-  ``scripts/tiny_learning.py``, ``scripts/qr_seeds.py``): 30-step episodes, the algorithm
+  ``scripts/tiny_learning.py``): 30-step episodes, the algorithm
   settings, each algorithm's head, and :func:`tiny_learning_return` on held-out layouts 1000+.
 
 The shipped training presets live elsewhere: ``extractor.CPU_PRESET`` and ``zoo_configs/``.

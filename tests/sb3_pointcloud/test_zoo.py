@@ -129,6 +129,24 @@ def test_shipped_configs_and_presets(tmp_path):
         zoo.preset_config("rainbow", "SearchCoverage-v0", "fast", None, str(tmp_path))
 
 
+def test_each_ablation_preset_is_the_default_with_its_own_change(tmp_path):
+    """The ablations are YAML variants of the default (`--preset NAME`), each changing what it names."""
+    default = zoo.config_section("rainbow", "SearchCoverage-v0")
+    changed = {"plain-td": {"aux_gain_coef"}, "reward-labels": {"aux_gain_labels"}, "gamma-0.9": {"gamma"},
+               "bootstrap-timeouts": {"replay_buffer_kwargs"}, "no-raster": {"policy_kwargs"},
+               "raster-alone": {"policy_kwargs"}, "frontier-obs": {"env_kwargs"}, "gain-coef-4": {"aux_gain_coef"},
+               "lr-5e-4": {"learning_rate"}, "n-step-1": {"n_steps"}, "n-step-20": {"n_steps"},
+               "tf2-30k": {"n_timesteps", "train_freq"}, "ef20": {"exploration_fraction"},
+               "ef80": {"exploration_fraction"}, "average-0.9995": {"callback"}}
+    names = {k[: -len("-SearchCoverage-v0")] for k in zoo.config_sections("rainbow")
+             if k.endswith("-SearchCoverage-v0") and not k.startswith("paper")}
+    assert names == set(changed)
+    for name, keys in changed.items():
+        section = yaml.safe_load(open(zoo.preset_config("rainbow", "SearchCoverage-v0", name, None, str(tmp_path))))
+        section = section["SearchCoverage-v0"]
+        assert {k for k in {*section, *default} if section.get(k) != default.get(k)} == keys, name
+
+
 def test_patched_zoo_fills_the_zoo_only_inside_and_nests():
     from rl_zoo3 import exp_manager, hyperparams_opt
     from rl_zoo3.utils import ALGOS
@@ -304,7 +322,7 @@ def test_shipped_cpu_sections_use_the_extractors_cpu_preset():
     checked = 0
     for algo in zoo.ZOO_ALGOS:
         for env_id, section in yaml.safe_load(open(zoo.config_path(algo))).items():
-            if env_id.startswith("paper"):
+            if not env_id.startswith("SearchCoverage"):  # presets: the paper's and the ablations
                 continue
             ex = eval(section["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]  # noqa: S307 - our YAML
             # The deliberate changes: Rainbow adds the raster branch (issue 23), and MultiRoom's
