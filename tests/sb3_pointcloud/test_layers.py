@@ -5,6 +5,8 @@ circle. A new module must be given a floor here."""
 import ast
 import os
 
+import pytest
+
 import sb3_pointcloud
 
 PKG = os.path.dirname(sb3_pointcloud.__file__)
@@ -33,17 +35,30 @@ def _modules() -> dict[str, str]:
     return out
 
 
-def _imports(name: str, path: str, known: set[str]) -> set[str]:
+def _imports(name: str, path: str, known: set[str], source: str | None = None) -> set[str]:
+    """The package's modules that ``name`` imports: ``from ... import`` (absolute or relative) and
+    plain ``import sb3_pointcloud.x`` alike, at any depth of the file."""
     package = name if path.endswith("__init__.py") else name.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(open(path).read())):
-        if isinstance(node, ast.ImportFrom):
+    for node in ast.walk(ast.parse(open(path).read() if source is None else source)):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name == "sb3_pointcloud":
+                    found.add("__init__")
+                elif alias.name.startswith("sb3_pointcloud."):
+                    parts = alias.name[len("sb3_pointcloud."):].split(".")
+                    # `import sb3_pointcloud.a.b` imports a.b (and a); take the deepest known module
+                    deepest = next((".".join(parts[:i]) for i in range(len(parts), 0, -1)
+                                    if ".".join(parts[:i]) in known), None)
+                    if deepest:
+                        found.add(deepest)
+        elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".") if package else []
                 base = base[: len(base) - node.level + 1] if node.level > 1 else base
                 target = ".".join([*base, *(node.module.split(".") if node.module else [])])
             elif node.module and node.module.startswith("sb3_pointcloud"):
-                target = node.module[len("sb3_pointcloud."):] if "." in node.module else "__init__"
+                target = node.module[len("sb3_pointcloud."):] if "." in node.module else ""
             else:
                 continue
             for alias in node.names:  # `from . import study` names a module
@@ -83,3 +98,14 @@ def test_no_circles():
     for m in sorted(graph):
         if m not in state:
             visit(m, [])
+
+
+@pytest.mark.parametrize("planted", ["import sb3_pointcloud.cli", "from sb3_pointcloud import cli",
+                                     "from ..cli import main", "def f():\n    import sb3_pointcloud.study.worker"])
+def test_a_planted_import_up_a_floor_is_caught(planted):
+    """The reader sees each form of an import from the core (algorithms.rainbow) into a higher floor."""
+    known = set(_modules())
+    path = os.path.join(PKG, "algorithms", "rainbow.py")
+    targets = _imports("algorithms.rainbow", path, known, source=planted)
+    up = [t for t in targets if FLOOR_OF[t] > FLOOR_OF["algorithms.rainbow"]]
+    assert up, (planted, targets)
