@@ -29,7 +29,9 @@ from __future__ import annotations
 import copy
 import itertools
 import math
+import re
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -394,26 +396,45 @@ class Lawnmower(_Navigator):
         return int(ROTATE_CCW)
 
 
-BASELINES = {"greedy": GreedyOracle, "random": RandomLegal, "frontier": Frontier, "lawnmower": Lawnmower}
+# The one table of baseline names: name -> factory(env, seed). A family with a parameter is a
+# pattern whose groups the factory takes after (env, seed). A new baseline is one entry here
+# (or register_baseline from outside) plus its tests; the CLI's help and errors read this table.
+BASELINES: dict[str, Callable[..., Baseline]] = {
+    "greedy": lambda env, seed: GreedyOracle(env),
+    "greedy-seen": lambda env, seed: GreedySeen(env),
+    "random": lambda env, seed: RandomLegal(env, seed),
+    "frontier": lambda env, seed: Frontier(env),
+    "lawnmower": lambda env, seed: Lawnmower(env),
+}
+BASELINE_FAMILIES: dict[str, tuple[str, Callable[..., Baseline]]] = {
+    # display name -> (pattern, factory(env, seed, *groups))
+    "lookahead-K": (r"lookahead-(\d+)", lambda env, seed, k: Lookahead(env, int(k))),
+    "lookahead-K-seen": (r"lookahead-(\d+)-seen", lambda env, seed, k: LookaheadSeen(env, int(k))),
+}
+
+
+def register_baseline(name: str, factory: Callable[..., Baseline]) -> None:
+    """Add a baseline under ``name``: ``factory(env, seed)`` builds it for one env."""
+    if not isinstance(name, str) or not name or name.endswith(".zip"):
+        raise ValueError(f"a baseline name must be a non-empty string that is not a .zip path, got {name!r}")
+    if name in BASELINES:
+        raise ValueError(f"baseline {name!r} is already registered")
+    BASELINES[name] = factory
+
+
+def baseline_names() -> str:
+    """Every baseline name, families as their pattern (for help texts and errors)."""
+    return ", ".join([*BASELINES, *BASELINE_FAMILIES])
 
 
 def make_baseline(name: str, env, seed: int = 0) -> Baseline:
-    """``greedy``, ``random``, ``frontier``, ``lawnmower``, ``lookahead-K``, ``greedy-seen`` or
-    ``lookahead-K-seen``."""
-    if name == "greedy-seen":
-        return GreedySeen(env)
+    """The baseline ``name`` (a name of :data:`BASELINES` or a member of a family, e.g. ``lookahead-2``) for ``env``."""
+    if name in BASELINES:
+        return BASELINES[name](env, seed)
+    for pattern, factory in BASELINE_FAMILIES.values():
+        match = re.fullmatch(pattern, name)
+        if match:
+            return factory(env, seed, *match.groups())
     if name.startswith("lookahead-"):
-        depth, seen = name.split("-", 1)[1], False
-        if depth.endswith("-seen"):
-            depth, seen = depth[: -len("-seen")], True
-        try:
-            k = int(depth)
-        except ValueError:
-            raise ValueError(f"baseline {name!r}: lookahead needs an integer depth, e.g. lookahead-2") from None
-        return LookaheadSeen(env, k) if seen else Lookahead(env, k)
-    if name == "random":
-        return RandomLegal(env, seed)
-    if name not in BASELINES:
-        raise ValueError(f"unknown baseline {name!r}; choose from {sorted(BASELINES)}, greedy-seen, lookahead-K "
-                         "or lookahead-K-seen")
-    return BASELINES[name](env)
+        raise ValueError(f"baseline {name!r}: lookahead needs an integer depth, e.g. lookahead-2 or lookahead-2-seen")
+    raise ValueError(f"unknown baseline {name!r}; choose from {baseline_names()}")

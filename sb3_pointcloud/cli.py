@@ -20,7 +20,7 @@ import math
 import os
 import sys
 
-from .experiment import check_key_values, make_env, option, parse_kwargs, train
+from .experiment import check_key_values, make_env, parse_kwargs, train
 from .io import staged_folder
 
 
@@ -144,6 +144,8 @@ def cmd_record_episode(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .baselines import baseline_names
+
     p = argparse.ArgumentParser(
         prog="sb3-pointcloud", description="Point-cloud RL for active search and coverage",
         epilog="train, enjoy and record-video are rl_zoo3's commands: sb3-pointcloud train --help lists their flags. "
@@ -153,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="the paper's protocol: N episodes x T steps per agent")
     e.add_argument("--agents", nargs="+", required=True,
-                   help="greedy random frontier lawnmower lookahead-K greedy-seen lookahead-K-seen, or model .zip files")
+                   help=f"baselines ({baseline_names()}) or model .zip files")
     e.add_argument("--env", default="SearchCoverage-v0")
     e.add_argument("--env-kwargs", nargs="*", default=[], help="key:value pairs, as in the zoo")
     e.add_argument("--episodes", type=int, default=100)
@@ -181,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("record-episode", help="trajectory.png, episode.gif and cloud.ply of one episode")
     r.add_argument("--agent", default="greedy",
-                   help="a baseline (greedy random frontier lawnmower lookahead-K greedy-seen lookahead-K-seen) or a model .zip; a model "
+                   help=f"a baseline ({baseline_names()}) or a model .zip; a model "
                         "plays masked and deterministic, with the memory options it was trained with")
     r.add_argument("--env", default="SearchCoverage-v0")
     r.add_argument("--env-kwargs", nargs="*", default=[], help="key:value pairs, as in the zoo")
@@ -197,6 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
     study_report.add_parser(sub)
     report.add_parser(sub)
     main_job.add_parser(sub)
+    p.allow_abbrev = False  # no prefixes: `--episode 5` is an error, not --episodes
+    for command in sub.choices.values():
+        command.allow_abbrev = False
     return p
 
 
@@ -211,13 +216,14 @@ def run_zoo(command: str, argv: list[str]) -> int:
 
     from .zoo import ZooPatchError, patched_zoo
 
-    argv = list(argv)
-    check_key_values(argv)
-    algo = option(argv, "--algo", default="rainbow")
-    if "--algo" not in argv:
-        argv = ["--algo", algo, *argv]
-    unmasked = "--unmasked" in argv  # ours: enjoy / record-video play the unmasked argmax
-    argv = [a for a in argv if a != "--unmasked"]
+    check_key_values(list(argv))
+    # Ours on top of the zoo's flags: --unmasked, and --algo defaulting to rainbow (any form
+    # argparse accepts, --algo=X included; no prefixes). The zoo parses the rest.
+    ours = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    ours.add_argument("--algo", default="rainbow")
+    ours.add_argument("--unmasked", action="store_true", help="play the unmasked argmax")
+    known, rest = ours.parse_known_args(list(argv))
+    argv, unmasked = ["--algo", known.algo, *rest], known.unmasked
     try:
         with patched_zoo(inference=True, masked=not unmasked):
             if command == "enjoy":

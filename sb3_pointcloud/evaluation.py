@@ -275,8 +275,7 @@ def write_results(runs: dict[str, dict[str, np.ndarray]], out: str, seed: int, m
 
 
 def load_agent(spec: str, env: gym.Env, seed: int = 0):
-    """A baseline name (greedy, random, frontier, lawnmower, lookahead-K, greedy-seen, lookahead-K-seen) or a
-    model .zip."""
+    """A baseline name (:data:`baselines.BASELINES`, e.g. greedy or lookahead-2) or a model .zip."""
     from .baselines import make_baseline
 
     if spec.endswith(".zip") or os.path.exists(spec):

@@ -86,30 +86,31 @@ def _final_model(log_root: str, env_id: str) -> str:
     return found[-1]
 
 
+def zoo_values(hyperparams: dict[str, str]) -> dict:
+    """The study's ``-params`` text (stored as written) as the values the zoo's ``-params`` gives:
+    each evaluated as Python, as rl_zoo3 evaluates it."""
+    return {k: eval(v) if isinstance(v, str) else v for k, v in hyperparams.items()}  # noqa: S307 - as the zoo
+
+
 def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False) -> dict:
     """Train and evaluate one grid point; returns its results (also written to its folder)."""
     from ..evaluation import load_agent, run_agent, summarize
-    from ..experiment import make_env, train
+    from ..experiment import TrainConfig, make_env, train
     from ..model_files import model_env_options
 
     run_dir = os.path.join(study_dir, "runs", grid_key(params))
     log_root = os.path.join(run_dir, "logs")
     os.makedirs(run_dir, exist_ok=True)
     conf = _trial_config(config, params, run_dir)
-    argv = ["--algo", config["algo"], "--env", config["env"], "--conf-file", conf, "-f", log_root,
-            "--seed", str(params["seed"]), "--eval-freq", str(config["eval_freq"]),
-            "--eval-episodes", str(config["eval_episodes"])]
-    if config["hyperparams"]:
-        argv += ["-params", *(f"{k}:{v}" for k, v in config["hyperparams"].items())]
     resume = _latest_checkpoint(run_dir, config["env"])
-    if resume:
-        argv += ["-i", resume]
-    if progress:
-        argv.append("--progress")
+    run = TrainConfig(algo=config["algo"], env=config["env"], conf_file=conf, log_folder=log_root,
+                      seed=int(params["seed"]), eval_freq=int(config["eval_freq"]),
+                      eval_episodes=int(config["eval_episodes"]), hyperparams=zoo_values(config["hyperparams"]),
+                      trained_agent=resume or "", progress=progress)
     import torch as th
 
     t0, cpu0 = time.time(), time.process_time()
-    train(argv)
+    train(run)
     train_s, train_cpu_s = time.time() - t0, time.process_time() - cpu0
     model_path = _final_model(log_root, config["env"])
     # The training env's options (sensor, scene), the protocol's length, the model's memory options.

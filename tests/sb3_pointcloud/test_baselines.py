@@ -107,3 +107,36 @@ def test_frontier_explores_multiroom_and_beats_random_legal():
             assert (run["points"][:, 50] > run["points"][:, 25] + 40).all(), "still finding points after step 25"
     assert finals["frontier"] > 2 * finals["random"], finals
 
+
+
+def test_a_new_baseline_is_one_table_entry(monkeypatch):
+    """Registering a toy baseline makes it a name that load_agent, the protocol and the CLI's help know."""
+    from sb3_pointcloud import baselines
+    from sb3_pointcloud.evaluation import load_agent, run_agent
+
+    class AlwaysFirstLegal(baselines.Baseline):
+        name = "first-legal"
+
+        def act(self, obs):
+            return int(np.flatnonzero(self.env.unwrapped.action_masks())[0])
+
+    monkeypatch.setattr(baselines, "BASELINES", dict(baselines.BASELINES))
+    baselines.register_baseline("first-legal", lambda env, seed: AlwaysFirstLegal(env))
+    assert "first-legal" in baselines.baseline_names()
+    with pytest.raises(ValueError, match="already registered"):
+        baselines.register_baseline("first-legal", lambda env, seed: AlwaysFirstLegal(env))
+    env = SearchCoverageEnv(**KW)
+    agent = load_agent("first-legal", env)
+    assert isinstance(agent, AlwaysFirstLegal)
+    run = run_agent(agent, env, episodes=1, steps=5, seed=0)
+    assert run["points"].shape == (1, 6)
+
+
+def test_every_name_in_the_table_builds_and_unknown_ones_list_the_table():
+    from sb3_pointcloud import baselines
+
+    env = SearchCoverageEnv(**KW)
+    for name in [*baselines.BASELINES, "lookahead-2", "lookahead-1-seen"]:
+        assert isinstance(baselines.make_baseline(name, env), baselines.Baseline), name
+    with pytest.raises(ValueError, match="choose from greedy, greedy-seen, random, frontier, lawnmower, lookahead-K"):
+        baselines.make_baseline("nosuch", env)

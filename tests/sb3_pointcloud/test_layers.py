@@ -17,7 +17,7 @@ FLOORS = {
         "baselines", "callbacks", "model_files", "credentials", "checks", "presets", "algorithms",
         "algorithms.dqn", "algorithms.qrdqn", "algorithms.rainbow",
         "algorithms.masked", "algorithms.registry", "__init__"},
-    1: {"zoo", "zoo.registry", "zoo.patches"},
+    1: {"zoo", "zoo.registry", "zoo.patches", "zoo.parser"},
     2: {"evaluation", "diagnostics", "experiment", "study", "study.sampler", "study.settings", "study.storage",
         "study.trial", "study.worker", "study_report", "report", "main_job"},
     3: {"cli", "__main__"},
