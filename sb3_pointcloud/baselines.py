@@ -408,8 +408,8 @@ BASELINES: dict[str, Callable[..., Baseline]] = {
 }
 BASELINE_FAMILIES: dict[str, tuple[str, Callable[..., Baseline]]] = {
     # display name -> (pattern, factory(env, seed, *groups))
-    "lookahead-K": (r"lookahead-(\d+)", lambda env, seed, k: Lookahead(env, int(k))),
-    "lookahead-K-seen": (r"lookahead-(\d+)-seen", lambda env, seed, k: LookaheadSeen(env, int(k))),
+    "lookahead-K": (r"lookahead-(-?\d+)", lambda env, seed, k: Lookahead(env, int(k))),
+    "lookahead-K-seen": (r"lookahead-(-?\d+)-seen", lambda env, seed, k: LookaheadSeen(env, int(k))),
 }
 
 

@@ -23,14 +23,27 @@ import sys
 from .experiment import check_key_values, make_env, parse_kwargs, train
 from .io import staged_folder
 
+EVALUATE_FILES = ("episodes.csv", "summary.json", "comparison.png")
+EPISODE_FILES = ("trajectory.png", "episode.gif", "cloud.ply")
 
-def check_out_dir(flag: str, path: str, overwrite: bool | None = None) -> None:
-    """Refuse an output folder that is a file or cannot be made, before any work starts; with
-    ``overwrite=False``, also one that already holds files."""
+
+def check_out_dir(flag: str, path: str, overwrite: bool | None = None, names: tuple[str, ...] = ()) -> None:
+    """Refuse an output folder that is a file, a symlink, or a folder that holds more than results
+    (the working directory, the home folder, a folder above the working directory), or one that
+    cannot be made, before any work starts; with ``overwrite=False``, also one that already holds
+    any of the command's files ``names``."""
+    if os.path.islink(path.rstrip(os.sep) or path):
+        raise SystemExit(f"{flag} {path!r} is a symlink: give the folder itself")
     if os.path.exists(path) and not os.path.isdir(path):
         raise SystemExit(f"{flag} {path!r} is a file; it must be a folder (it gets several files)")
-    if overwrite is False and os.path.isdir(path) and os.listdir(path):
-        raise SystemExit(f"{flag} {path!r} already holds results; pass --overwrite to replace them")
+    real, cwd = os.path.realpath(path), os.path.realpath(os.getcwd())
+    if real in (cwd, os.path.realpath(os.path.expanduser("~")), os.path.realpath(os.sep)) \
+            or cwd.startswith(real.rstrip(os.sep) + os.sep):
+        raise SystemExit(f"{flag} {path!r} is the working directory, the home folder or a folder above them: "
+                         "give a folder of its own for the results")
+    if overwrite is False and os.path.isdir(path) and any(os.path.exists(os.path.join(path, n)) for n in names):
+        raise SystemExit(f"{flag} {path!r} already holds results; pass --overwrite to replace them "
+                         f"({', '.join(names)}; nothing else in it is touched)")
     try:
         os.makedirs(path, exist_ok=True)
     except OSError as err:
@@ -67,7 +80,7 @@ def cmd_evaluate(args) -> int:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
     if args.gain_first is not None and not (math.isfinite(args.gain_first) and args.gain_first >= 0):
         raise SystemExit(f"--gain-first must be a finite number of points >= 0, got {args.gain_first}")
-    check_out_dir("--out", args.out, overwrite=args.overwrite)
+    check_out_dir("--out", args.out, overwrite=args.overwrite, names=EVALUATE_FILES)
     env_kwargs = parse_kwargs(args.env_kwargs)
     try:
         labels = agent_labels(args.agents)
@@ -97,7 +110,7 @@ def cmd_evaluate(args) -> int:
             runs[label] = run_agent(agent, env, args.episodes, args.steps, seed=args.seed, progress=bar)
     meta = {"env": args.env, "env_kwargs": env_kwargs, "episodes": args.episodes, "steps": args.steps,
             "epsilon": args.epsilon, "break_loops": args.break_loops, "gain_first": args.gain_first}
-    with staged_folder(args.out) as stage:  # the new results replace the old ones whole
+    with staged_folder(args.out, EVALUATE_FILES) as stage:  # replaces our files only
         summary = write_results(runs, stage, args.seed, meta)
     print(f"{'agent':24s} {'points@' + str(args.steps):>16s} {'IQM':>8s} {'AUC':>14s} {'1st target':>10s} {'coll':>5s}")
     for name, s in summary["agents"].items():
@@ -124,7 +137,7 @@ def cmd_record_episode(args) -> int:
     from .evaluation import load_agent, record_episode
     from .plots import plot_episode, write_gif, write_ply
 
-    check_out_dir("--out", args.out, overwrite=args.overwrite)
+    check_out_dir("--out", args.out, overwrite=args.overwrite, names=EPISODE_FILES)
     kwargs = agent_env_kwargs(args.agent, parse_kwargs(args.env_kwargs), args.steps)
     env = make_env(args.env, {**kwargs, "render_mode": "rgb_array"}, args.steps)
     try:
@@ -134,7 +147,7 @@ def cmd_record_episode(args) -> int:
     frames, info = record_episode(agent, env, args.steps, args.seed, render=True)
     images = [f.pop("image") for f in frames]
     grid = frames[0]["grid_shape"]
-    with staged_folder(args.out) as stage:
+    with staged_folder(args.out, EPISODE_FILES) as stage:
         plot_episode(frames, os.path.join(stage, "trajectory.png"))
         write_gif(images, os.path.join(stage, "episode.gif"))
         n = write_ply(frames[-1]["obs"], grid, os.path.join(stage, "cloud.ply"), frames[-1]["layout"])
@@ -173,7 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "points while that prediction is at least POINTS, their Q-argmax otherwise (a test-time "
                         "rule; it reads only the observation). Default: off, plain play")
     e.add_argument("--no-progress", action="store_true")
-    e.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
+    e.add_argument("--overwrite", action="store_true",
+                   help="replace the results already in --out (its episodes.csv, summary.json, comparison.png only)")
     e.set_defaults(func=cmd_evaluate)
 
     t = sub.add_parser("plot-training", help="learning curves (paper's EMA 0.99 / 0.997) from monitor logs")

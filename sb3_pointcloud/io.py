@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -34,10 +33,15 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
 
 
 @contextmanager
-def staged_folder(path: str) -> Iterator[str]:
-    """A new folder beside ``path`` to write a result set into; on success it replaces ``path`` (the
-    old one, if any, moved aside and then removed), on failure it is removed and ``path`` is left as
-    it was. So a reader never meets new files beside old ones, even after a full disk."""
+def staged_folder(path: str, names: tuple[str, ...]) -> Iterator[str]:
+    """A new folder beside ``path`` to write a command's result set into; on success its files
+    replace, in ``path``, the files of that set (``names``: the command's outputs; one left from
+    an older run but not written now is removed), each renamed into place; every other file and
+    folder in ``path`` is left as it is. On failure the stage is removed and ``path`` is untouched.
+
+    :param path: the output folder (made if missing)
+    :param names: the file names the command writes
+    """
     path = os.path.normpath(path)
     if os.path.exists(path) and not os.path.isdir(path):
         raise ValueError(f"{path!r} is a file, not a results folder: it is left as it is")
@@ -46,13 +50,14 @@ def staged_folder(path: str) -> Iterator[str]:
     stage = tempfile.mkdtemp(dir=parent, prefix=f".{os.path.basename(path)}.tmp-")
     try:
         yield stage
-    except BaseException:
+        written = set(os.listdir(stage))
+        if not written <= set(names):
+            raise RuntimeError(f"the stage holds files the command does not declare: {sorted(written - set(names))}")
+        os.makedirs(path, exist_ok=True)
+        for name in names:
+            if name not in written and os.path.isfile(os.path.join(path, name)):
+                os.remove(os.path.join(path, name))
+        for name in sorted(written):
+            os.replace(os.path.join(stage, name), os.path.join(path, name))
+    finally:
         shutil.rmtree(stage, ignore_errors=True)
-        raise
-    old = None
-    if os.path.exists(path):
-        old = os.path.join(parent, f".{os.path.basename(path)}.old-{time.time_ns()}")
-        os.replace(path, old)
-    os.replace(stage, path)
-    if old:
-        shutil.rmtree(old, ignore_errors=True)

@@ -9,6 +9,9 @@ never executed.
 
 from __future__ import annotations
 
+import os
+import pathlib
+import tempfile
 from collections import deque
 from contextlib import nullcontext
 
@@ -335,6 +338,30 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
         if problems:
             self.replay_buffer = previous
             raise ValueError(f"replay buffer {str(path)!r} does not fit this model: {'; '.join(problems)}")
+
+    def save(self, path, exclude=None, include=None) -> None:
+        """SB3's ``save``, written whole or not at all when ``path`` is a file path: into a
+        temporary file beside it, fsynced, then renamed into place. A kill during the save leaves
+        the old file (or none), never a truncated zip that looks like a finished run."""
+        if not isinstance(path, (str, os.PathLike)):
+            return super().save(path, exclude, include)
+        target = pathlib.Path(path)
+        if target.suffix == "":  # SB3's rule: a path without a suffix gets .zip
+            target = target.with_name(target.name + ".zip")
+        if target.is_dir():
+            raise ValueError(f"cannot save the model to {str(target)!r}: it is a folder")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                super().save(fh, exclude, include)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+            raise
 
     def _excluded_save_params(self) -> list[str]:
         # A callable collision reward may close over an env (and its open files): not saved.

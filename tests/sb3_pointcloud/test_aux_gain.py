@@ -2,6 +2,8 @@
 limits as terminals. Checked against the env itself: a stored peek label of the action taken
 must equal the reward that step then returned, and labels must stay with their observation."""
 
+import os
+
 import numpy as np
 import pytest
 import torch as th
@@ -173,3 +175,24 @@ def test_time_limit_is_a_terminal_only_when_asked(terminal):
     ends = np.array([7, 15])  # the 8th step of each episode hits the time limit
     assert (s["dones"][ends] == (1.0 if terminal else 0.0)).all()
     assert (np.delete(s["dones"], ends) == 0).all()
+
+
+def test_a_save_that_fails_midway_leaves_the_old_model_and_no_stray_file(tmp_path, monkeypatch):
+    """The final model is written whole or not at all (a kill mid-save once left a 0-byte zip)."""
+    import stable_baselines3.common.save_util as save_util
+
+    model = Rainbow("PointCloudPolicy", _env(n_envs=1), **TINY)
+    path = tmp_path / "SearchCoverage-v0"
+    model.save(path)  # SB3's rule: .zip is added
+    before = (tmp_path / "SearchCoverage-v0.zip").read_bytes()
+    assert Rainbow.load(tmp_path / "SearchCoverage-v0.zip").num_timesteps == 0
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(save_util, "save_to_zip_file", full_disk)
+    monkeypatch.setattr("stable_baselines3.common.base_class.save_to_zip_file", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        model.save(path)
+    assert (tmp_path / "SearchCoverage-v0.zip").read_bytes() == before
+    assert sorted(os.listdir(tmp_path)) == ["SearchCoverage-v0.zip"]

@@ -710,7 +710,7 @@ def test_reports_refuse_nothing_to_report_and_a_file_in_place_of_their_folder(ca
     (tmp_path / "afile").write_text("keep me")
 
     def staged():
-        with io.staged_folder(str(tmp_path / "afile")):
+        with io.staged_folder(str(tmp_path / "afile"), ("summary.json",)):
             pass
 
     call = {"t_interval": lambda: stats.t_interval(np.array([])), "iqm": lambda: stats.iqm(np.array([])),

@@ -235,9 +235,44 @@ def test_evaluate_refuses_to_overwrite_results_unless_told_and_replaces_them_who
         main(args)
     assert (out / "summary.json").read_text() == first
     main([*args, "--overwrite", "--seed", "5"])
-    assert sorted(os.listdir(out)) == ["comparison.png", "episodes.csv", "summary.json"]  # the old set is gone whole
+    # --overwrite replaces the command's own files and nothing else: the user's file stays
+    assert sorted(os.listdir(out)) == ["comparison.png", "episodes.csv", "stray.txt", "summary.json"]
+    assert (out / "stray.txt").read_text() == "from an older run"
     assert json.loads((out / "summary.json").read_text())["meta"]["seed"] == 5
     assert not [f for f in os.listdir(tmp_path) if f.startswith(".ev.")]  # no staging folder left
+
+
+@pytest.mark.parametrize("command, outputs", [
+    (["evaluate", "--agents", "random", "--episodes", "1", "--steps", "3", "--no-progress"],
+     {"comparison.png", "episodes.csv", "summary.json"}),
+    (["record-episode", "--agent", "random", "--steps", "3"], {"trajectory.png", "episode.gif", "cloud.ply"}),
+])
+def test_overwrite_keeps_a_users_files_and_folders(command, outputs, tmp_path):
+    out = tmp_path / "mine"
+    (out / "notes").mkdir(parents=True)
+    (out / "notes" / "todo.md").write_text("my notes")
+    (out / "README.txt").write_text("mine")
+    main([*command, "--out", str(out), "--env-kwargs", *ENV_KW])  # no results there yet: no --overwrite needed
+    main([*command, "--out", str(out), "--env-kwargs", *ENV_KW, "--overwrite"])
+    assert set(os.listdir(out)) == outputs | {"notes", "README.txt"}
+    assert (out / "notes" / "todo.md").read_text() == "my notes" and (out / "README.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize("where", [".", "..", "HOME", "link"])
+def test_out_that_is_not_a_folder_of_its_own_is_refused(where, tmp_path, monkeypatch):
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "keep.txt").write_text("keep")
+    monkeypatch.chdir(work)
+    (tmp_path / "home").mkdir()
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    where = str(tmp_path / "home") if where == "HOME" else where
+    (tmp_path / "real").mkdir()
+    os.symlink(tmp_path / "real", work / "link")
+    with pytest.raises(SystemExit, match="symlink|working directory, the home folder or a folder above them"):
+        main(["evaluate", "--agents", "random", "--episodes", "1", "--steps", "3", "--out", where, "--overwrite",
+              "--no-progress", "--env-kwargs", *ENV_KW])
+    assert (work / "keep.txt").read_text() == "keep" and os.listdir(tmp_path / "real") == []
 
 
 def test_a_failed_evaluation_leaves_the_previous_results(tmp_path, monkeypatch):

@@ -2,6 +2,7 @@
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from sb3_contrib import MaskablePPO
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
@@ -50,3 +51,28 @@ def test_supports_masks_declared_typed_and_duck_typed():
     box = gym.make("CartPole-v1")
     assert not supports_masks(PPO("MlpPolicy", box, n_steps=8))
     assert MaskablePPO.predict.__name__ == "predict" and supports_masks(MaskablePPO.__new__(MaskablePPO))
+
+
+@pytest.mark.parametrize("bad, message", [
+    (np.array([1.0, np.nan, 0, 0, 0, 0]), "got values such as \\[nan\\]"),
+    (np.array([0.5, 1, 0, 0, 0, 0]), "got values such as \\[0.5\\]"),
+    (np.array([2, 1, 0, 0, 0, 0]), "got values such as \\[2\\]"),
+    (np.zeros(6, dtype=bool), "row 0 allows no action"),
+    (np.ones(5, dtype=bool), "must have shape \\(6,\\)"),
+    (np.array(["1"] * 6), "must be booleans or 0/1 numbers"),
+])
+def test_env_masks_are_checked_as_the_env_returns_them_before_any_cast(bad, message):
+    """A NaN or 0.5 mask was cast to True ("legal") before it was checked: the agent collided."""
+    import gymnasium as gym
+
+    from sb3_pointcloud.masks import env_masks
+
+    class BadMasks(gym.Env):
+        observation_space = gym.spaces.Box(0, 1, (2,))
+        action_space = gym.spaces.Discrete(6)
+
+        def action_masks(self):
+            return bad
+
+    with pytest.raises(ValueError, match=message):
+        env_masks(BadMasks())
