@@ -38,6 +38,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import search_coverage_envs  # noqa: F401
 from sb3_pointcloud import CollisionFreeWrapper, Rainbow
+from sb3_pointcloud.zoo import config_kwargs
 
 
 def _timed(obj, name: str, bucket: str, acc: dict) -> None:
@@ -62,8 +63,8 @@ def build(seed: int, learning_starts: int, overrides: dict | None = None, n_envs
     if n_envs > 1:  # SB3 counts train_freq in steps of the VecEnv: n_envs env steps each
         kw["train_freq"] = train_freq_per_vec_step(int(kw.get("train_freq", 4)), n_envs)
     kw.update(learning_starts=learning_starts, seed=seed,
-              policy_kwargs=eval(conf["policy_kwargs"], {"dict": dict}),  # noqa: S307 - our YAML
-              replay_buffer_kwargs=eval(conf["replay_buffer_kwargs"], {"dict": dict}))  # noqa: S307
+              policy_kwargs=config_kwargs(conf, "policy_kwargs"),
+              replay_buffer_kwargs=config_kwargs(conf, "replay_buffer_kwargs"))
     kw.update(overrides or {})
     # The static views of every pose are cast once per process (about 15 s); a long run pays that
     # once, so warm them here rather than time it. (A benchmark may reach into the env.)

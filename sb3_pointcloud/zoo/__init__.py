@@ -4,6 +4,7 @@ this package changes nothing in rl_zoo3."""
 
 from .patches import PlayEnv, ZooPatchError, check_zoo, inference_classes, patched_zoo
 from .registry import (
+    CONFIG_NAMES,
     PAPER_ARCHS,
     SAMPLERS,
     ZOO_ALGOS,
@@ -14,5 +15,5 @@ from .registry import (
     preset_config,
 )
 
-__all__ = ["PAPER_ARCHS", "SAMPLERS", "ZOO_ALGOS", "PlayEnv", "ZooPatchError", "check_zoo", "config_kwargs", "config_path",
+__all__ = ["CONFIG_NAMES", "PAPER_ARCHS", "SAMPLERS", "ZOO_ALGOS", "PlayEnv", "ZooPatchError", "check_zoo", "config_kwargs", "config_path",
            "config_section", "config_sections", "inference_classes", "patched_zoo", "preset_config"]

@@ -31,7 +31,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from ..masks import env_masks
-from .registry import SAMPLERS, ZOO_ALGOS
+from .registry import CONFIG_NAMES, SAMPLERS, ZOO_ALGOS
 
 # (module, attribute path, what we need of it): the surface of rl_zoo3 that we touch.
 PATCHED = (
@@ -132,6 +132,10 @@ def patched_zoo(inference: bool = False, masked: bool = True):
     samplers.update(SAMPLERS)
     exp_manager.EvalCallback = MaskedEvalCallback
     exp_manager.TrialEvalCallback = MaskedTrialEvalCallback
+    names_before = {k: getattr(exp_manager, k) for k in CONFIG_NAMES if hasattr(exp_manager, k)}
+    for name, value in CONFIG_NAMES.items():  # the zoo evals our YAML's strings in its module
+        if name != "dict":
+            setattr(exp_manager, name, value)
     manager.learn = _continuing_learn(zoo_learn)
     manager._preprocess_hyperparams = _eval_env_gets_config_kwargs(zoo_preprocess)
     try:
@@ -144,6 +148,13 @@ def patched_zoo(inference: bool = False, masked: bool = True):
         manager._preprocess_hyperparams = zoo_preprocess
         for name, value in saved_attrs.items():
             setattr(exp_manager, name, value)
+        for name in CONFIG_NAMES:
+            if name == "dict":
+                continue
+            if name in names_before:
+                setattr(exp_manager, name, names_before[name])
+            elif hasattr(exp_manager, name):
+                delattr(exp_manager, name)
         for d, before, added in saved_entries:
             for k in added:
                 d.pop(k, None)

@@ -87,10 +87,16 @@ def config_section(algo: str, env_id: str, preset: str | None = None) -> dict[st
     return dict(configs[key])
 
 
+# The names our YAML strings may use beyond Python's literals: the CPU preset is spelled once, in
+# extractor.CPU_PRESET, and the configs write `dict(CPU_PRESET, raster_size=27)`. patched_zoo()
+# gives the zoo's eval the same names.
+CONFIG_NAMES: dict[str, Any] = {"dict": dict, "CPU_PRESET": CPU_PRESET}
+
+
 def config_kwargs(section: dict[str, Any], name: str) -> dict[str, Any]:
     """A ``dict(...)`` string of a config section (``policy_kwargs``, ``replay_buffer_kwargs``), as
     the zoo evaluates it; ``{}`` where the section has none."""
-    return eval(section.get(name, "dict()"), {"dict": dict})  # noqa: S307 - our own shipped YAML
+    return eval(section.get(name, "dict()"), dict(CONFIG_NAMES))  # noqa: S307 - our own shipped YAML
 
 
 def preset_config(algo: str, env_id: str, preset: str | None, arch: str | None, out_dir: str) -> str:
@@ -112,4 +118,5 @@ def preset_config(algo: str, env_id: str, preset: str | None, arch: str | None, 
     return path
 
 
-__all__ = ["config_path", "config_sections", "config_section", "config_kwargs", "preset_config", "ZOO_ALGOS", "SAMPLERS", "PAPER_ARCHS"]
+__all__ = ["CONFIG_NAMES", "config_path", "config_sections", "config_section", "config_kwargs", "preset_config",
+           "ZOO_ALGOS", "SAMPLERS", "PAPER_ARCHS"]

@@ -23,7 +23,7 @@ SearchCoverage-v0: &cpu
   exploration_fraction: 0.5
   exploration_final_eps: 0.01
   n_steps: 3
-  policy_kwargs: "dict(net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True))"
+  policy_kwargs: "dict(net_arch=[256], features_extractor_kwargs=dict(CPU_PRESET))"
 
 SearchCoverage-Clutter-v0: *cpu
 SearchCoverage-MultiRoom-v0: *cpu

@@ -1,7 +1,7 @@
 # Rainbow (the paper's agent) for rl_zoo3: `python -m sb3_pointcloud train --algo rainbow --env ...`
 # Keys are env ids, or `<preset>-<env id>` for `--preset <preset>`. `policy` must be a string (the
-# zoo reads YAML with safe_load); string policy_kwargs are eval'd by the zoo. Every figure named
-# here is in docs/results.md.
+# zoo reads YAML with safe_load); string policy_kwargs are eval'd by the zoo, where CPU_PRESET is
+# sb3_pointcloud.extractor.CPU_PRESET. Every figure named here is in docs/results.md.
 
 # The shipped default (the CPU preset): 353.2 / area 301.1 over 5 seeds on the protocol ("Headline").
 SearchCoverage-v0: &cpu
@@ -39,7 +39,7 @@ SearchCoverage-v0: &cpu
   replay_buffer_kwargs: "dict(alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0, handle_timeout_termination=False)"
   aux_gain_coef: 1.0  # the gain head; 0 is plain TD ("Reading the cloud")
   aux_gain_labels: 'peek'  # simulator-only labels, training only; 'reward' needs no simulator
-  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"  # raster_size 27: the bird's-eye grid beside the point network
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(CPU_PRESET, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"  # raster_size 27: the bird's-eye grid beside the point network
 
 SearchCoverage-Clutter-v0:  # 346.4 / 295.0 over 3 seeds on Clutter's protocol ("Other scenes")
   <<: *cpu
@@ -51,7 +51,7 @@ SearchCoverage-MultiRoom-v0:
   callback:
     - sb3_pointcloud.callbacks.ResumableCheckpoint:
         save_freq: 10000
-  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs64h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=800.0, net_arch=[256], features_extractor_kwargs=dict(CPU_PRESET, arch='Cs64h4', raster_size=27), optimizer_kwargs=dict(eps=1.5e-4))"
 
 # Ablations of the default, as named variants (`--preset NAME`): each is a row of docs/results.md's
 # "Tried, not adopted" table, rerun by `train --algo rainbow --env SearchCoverage-v0 --preset NAME`.
@@ -66,10 +66,10 @@ bootstrap-timeouts-SearchCoverage-v0:  # time limits bootstrap (SB3's default)
   replay_buffer_kwargs: "dict(alpha=0.5, beta=0.4, beta_final=1.0, side_fraction=0.0)"
 no-raster-SearchCoverage-v0:  # the point network alone
   <<: *cpu
-  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True), optimizer_kwargs=dict(eps=1.5e-4))"
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(CPU_PRESET), optimizer_kwargs=dict(eps=1.5e-4))"
 raster-alone-SearchCoverage-v0:  # the raster without the point network
   <<: *cpu
-  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(arch='Cs32h4', k=20, embed_dim=32, block_dims=(64,), attn_dim=64, egocentric=True, raster_size=27, point_net=False), optimizer_kwargs=dict(eps=1.5e-4))"
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(CPU_PRESET, raster_size=27, point_net=False), optimizer_kwargs=dict(eps=1.5e-4))"
 frontier-obs-SearchCoverage-v0:  # the map's unknown edge as points in the observation
   <<: *cpu
   env_kwargs: {max_episode_steps: 100, trail: true, time_feature: true, time_horizon: 100, frontier: true}

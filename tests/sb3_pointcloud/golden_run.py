@@ -26,6 +26,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import search_coverage_envs  # noqa: F401
 from sb3_pointcloud import CollisionFreeWrapper, Rainbow
+from sb3_pointcloud.zoo import config_kwargs
 
 STEPS, LEARNING_STARTS, SEED = 240, 80, 3
 
@@ -39,8 +40,8 @@ def record(steps: int = STEPS, plain_td: bool = False, raster: bool = True) -> d
         skip = {"policy", "n_timesteps", "env_kwargs", "env_wrapper", "callback", "policy_kwargs", "replay_buffer_kwargs"}
         kw = {k: v for k, v in conf.items() if k not in skip}
         kw.update(learning_starts=LEARNING_STARTS, seed=SEED, exploration_fraction=0.02, target_update_interval=40,
-                  policy_kwargs=eval(conf["policy_kwargs"], {"dict": dict}),  # noqa: S307 - our YAML
-                  replay_buffer_kwargs=eval(conf["replay_buffer_kwargs"], {"dict": dict}))  # noqa: S307
+                  policy_kwargs=config_kwargs(conf, "policy_kwargs"),
+                  replay_buffer_kwargs=config_kwargs(conf, "replay_buffer_kwargs"))
         if plain_td or not raster:  # the extractor as it was before the raster branch
             kw["policy_kwargs"]["features_extractor_kwargs"].pop("raster_size", None)
         if plain_td:

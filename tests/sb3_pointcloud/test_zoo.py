@@ -121,7 +121,7 @@ def test_shipped_configs_and_presets(tmp_path):
             assert isinstance(configs[env_id]["policy"], str)
     path = zoo.preset_config("rainbow", "SearchCoverage-v0", "paper", "Ss0s0h8", str(tmp_path))
     section = yaml.safe_load(open(path))["SearchCoverage-v0"]
-    pk = eval(section["policy_kwargs"])  # noqa: S307 - the zoo evals it the same way
+    pk = eval(section["policy_kwargs"], dict(zoo.CONFIG_NAMES))  # noqa: S307 - the zoo evals it the same way
     assert pk["features_extractor_kwargs"]["arch"] == "Ss0s0h8" and pk["v_max"] == 415.0
     assert section["exploration_fraction"] * section["n_timesteps"] == pytest.approx(2e5, rel=1e-3)
     assert section["learning_starts"] == 15000
@@ -324,7 +324,7 @@ def test_shipped_cpu_sections_use_the_extractors_cpu_preset():
         for env_id, section in yaml.safe_load(open(zoo.config_path(algo))).items():
             if not env_id.startswith("SearchCoverage"):  # presets: the paper's and the ablations
                 continue
-            ex = eval(section["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]  # noqa: S307 - our YAML
+            ex = zoo.config_kwargs(section, "policy_kwargs")["features_extractor_kwargs"]
             # The deliberate changes: Rainbow adds the raster branch (issue 23), and MultiRoom's
             # Rainbow has 64 centroids for the bigger map.
             expected = {**CPU_PRESET, "raster_size": 27} if algo == "rainbow" else CPU_PRESET
