@@ -30,6 +30,16 @@ def register_envs() -> None:
         )
 
 
+def register_env_id(env_id: str, **kwargs) -> None:
+    """Add an env id of ours (``kwargs``: the env's arguments, e.g. ``scene=...`` of a scene in
+    ``scene.SCENES``) to :data:`ENV_IDS` and to gymnasium's registry. Training on it with no
+    section of its own in the shipped zoo configs uses the open room's default."""
+    if env_id in ENV_IDS or env_id in registry:
+        raise ValueError(f"env id {env_id!r} is already registered")
+    ENV_IDS[env_id] = dict(kwargs)
+    register_envs()
+
+
 register_envs()
 
 
@@ -41,4 +51,4 @@ def __getattr__(name):  # lazy, so `import search_coverage_envs` stays cheap
     raise AttributeError(name)
 
 
-__all__ = ["SearchCoverageEnv", "ENV_IDS", "register_envs", "CLASS_NAMES", "WALL", "FLOOR", "TARGET", "OBSTACLE"]
+__all__ = ["SearchCoverageEnv", "ENV_IDS", "register_envs", "register_env_id", "CLASS_NAMES", "WALL", "FLOOR", "TARGET", "OBSTACLE"]

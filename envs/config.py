@@ -19,7 +19,6 @@ N_CLASSES = N_MAP_CLASSES
 # Classes filtered at the background voxel size; TARGET uses the target voxel size.
 BACKGROUND_CLASSES = (WALL, FLOOR, OBSTACLE)
 
-SCENES = ("one_room", "multi_room", "clutter")
 
 
 def _positive(name: str, value: Any) -> None:
@@ -70,10 +69,12 @@ class SceneConfig:
     obstacle_height: float = 0.7  # [cell]
 
     def __post_init__(self) -> None:
+        from .scene import SCENES  # the scene table (scene.py imports this module)
+
         if self.name not in SCENES:
-            close = difflib.get_close_matches(str(self.name), SCENES, n=2, cutoff=0.3)
+            close = difflib.get_close_matches(str(self.name), list(SCENES), n=2, cutoff=0.3)
             hint = f"; did you mean {' or '.join(map(repr, close))}?" if close else ""
-            raise ValueError(f"scene must be one of {SCENES}, got {self.name!r}{hint}")
+            raise ValueError(f"scene must be one of {tuple(SCENES)}, got {self.name!r}{hint}")
         _int_at_least("n_targets", self.n_targets, 0)
         _int_at_least("n_obstacles", self.n_obstacles, 0)
         _positive("target_radius", self.target_radius)

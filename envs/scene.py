@@ -7,6 +7,7 @@ Headings are 0..3 in quarter turns counter-clockwise from +x.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 
@@ -103,20 +104,61 @@ def _multi_room() -> np.ndarray:
     walls = _one_room(17)
     walls[8, :] = True
     walls[:, 8] = True
-    for cell in ((8, 4), (8, 12), (4, 8), (12, 8)):
+    for cell in MULTI_ROOM_DOORS:
         walls[cell] = False
     return walls
 
 
+MULTI_ROOM_DOORS = ((8, 4), (8, 12), (4, 8), (12, 8))
+
+
+@dataclass(frozen=True)
+class SceneGeometry:
+    """A scene's static part: ``walls()`` gives its (nx, ny) bool wall grid (a closed border),
+    ``keep_clear`` the cells (doorways) that objects may not block, with their neighbours, and
+    ``obstacles`` the env's default number of clutter boxes there."""
+
+    walls: Callable[[], np.ndarray]
+    keep_clear: tuple[tuple[int, int], ...] = ()
+    obstacles: int = 0
+
+
+# The one table of scenes: ``SceneConfig.name`` -> its geometry. Clutter is the open room with
+# obstacles (``n_obstacles``, a config field). A new scene is one entry here (or
+# register_scene), one env id in ``search_coverage_envs.ENV_IDS`` (register_env_id), and its tests.
+SCENES: dict[str, SceneGeometry] = {
+    "one_room": SceneGeometry(_one_room),
+    "multi_room": SceneGeometry(_multi_room, MULTI_ROOM_DOORS),
+    "clutter": SceneGeometry(_one_room, obstacles=3),
+}
+
+
+def register_scene(name: str, walls: Callable[[], np.ndarray], keep_clear: tuple[tuple[int, int], ...] = (),
+                   obstacles: int = 0) -> None:
+    """Add a scene under ``name`` (``SceneConfig(name=...)`` then accepts it)."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a scene name must be a non-empty string, got {name!r}")
+    if name in SCENES:
+        raise ValueError(f"scene {name!r} is already registered")
+    grid = np.asarray(walls())
+    if grid.ndim != 2 or grid.dtype != bool or min(grid.shape) < 3:
+        raise ValueError(f"scene {name!r}: walls() must give a 2-D bool grid of at least 3 x 3, got "
+                         f"{grid.dtype} {grid.shape}")
+    if not (grid[0].all() and grid[-1].all() and grid[:, 0].all() and grid[:, -1].all()):
+        raise ValueError(f"scene {name!r}: the wall grid must have a closed border")
+    SCENES[name] = SceneGeometry(walls, tuple(keep_clear), int(obstacles))
+
+
 @cache
 def _static(name: str, wall_height: float) -> StaticScene:
-    walls = _multi_room() if name == "multi_room" else _one_room()
+    geometry = SCENES[name]
+    walls = np.array(geometry.walls(), dtype=bool)
     free = ~walls
     cells = _inner_cells(free)
-    if name == "multi_room":
-        # Keep doorways and the cells in front of them clear.
+    if geometry.keep_clear:
+        # Keep doorways and the cells around them clear.
         door = np.zeros_like(walls)
-        for x, y in ((8, 4), (8, 12), (4, 8), (12, 8)):
+        for x, y in geometry.keep_clear:
             door[max(x - 1, 0) : x + 2, max(y - 1, 0) : y + 2] = True
         cells = cells[~door[cells[:, 0], cells[:, 1]]]
     walls.setflags(write=False)

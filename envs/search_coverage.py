@@ -34,13 +34,11 @@ from .contract import (
     scale,
     to_normalised,
 )
-from .scene import Layout, check_capacity, layout_from_options, occupancy, sample_layout, static_scene
+from .scene import SCENES, Layout, check_capacity, layout_from_options, occupancy, sample_layout, static_scene
 from .sensor import DepthCamera
 from .spaces import PointCloudBox
 from .view import ViewModel
 from .voxel_map import VoxelMap, background_keys_of_cells, fps_order
-
-_DEFAULT_OBSTACLES = {"one_room": 0, "multi_room": 0, "clutter": 3}
 
 
 class SearchCoverageEnv(gym.Env):
@@ -177,7 +175,8 @@ class SearchCoverageEnv(gym.Env):
         render_mode: str | None = None,
     ) -> None:
         if n_obstacles is None:
-            n_obstacles = _DEFAULT_OBSTACLES.get(scene, 0)
+            geometry = SCENES.get(scene)  # an unknown name is refused by SceneConfig below
+            n_obstacles = geometry.obstacles if geometry is not None else 0
         self.config = EnvConfig(
             scene=SceneConfig(
                 name=scene,

@@ -194,7 +194,7 @@ def train(config: TrainConfig | list[str]) -> int:
 
 
 def _conf_file(config: TrainConfig) -> str | None:
-    from .zoo import ZOO_ALGOS, config_path, preset_config
+    from .zoo import ZOO_ALGOS, config_path, config_sections, preset_config
 
     if config.conf_file is not None or config.algo not in ZOO_ALGOS:
         if config.preset or config.arch:
@@ -202,7 +202,8 @@ def _conf_file(config: TrainConfig) -> str | None:
                              f"not to --algo {config.algo!r}")
         return config.conf_file
     try:
-        if config.preset or config.arch:
+        if config.preset or config.arch or config.env not in config_sections(config.algo):
+            # The zoo looks a section up by env id: a preset's (or a new scene's default) is written under it.
             return preset_config(config.algo, config.env, config.preset, config.arch, os.path.join("logs", ".configs"))
         return config_path(config.algo)
     except ValueError as err:
@@ -232,8 +233,10 @@ def _run(config: TrainConfig) -> int:
     for module in args.gym_packages:
         importlib.import_module(module)
     if args.env not in gym.envs.registry:
-        raise SystemExit(f"--env {args.env!r}: {args.env} not found in gym registry (ours: SearchCoverage-v0, "
-                         "SearchCoverage-MultiRoom-v0, SearchCoverage-Clutter-v0; other packages: --gym-packages)")
+        from search_coverage_envs import ENV_IDS
+
+        raise SystemExit(f"--env {args.env!r}: {args.env} not found in gym registry (ours: {', '.join(ENV_IDS)}; "
+                         "other packages: --gym-packages)")
     if args.seed < 0:
         args.seed = np.random.randint(2**32 - 1, dtype="int64").item()
     set_random_seed(args.seed)

@@ -79,6 +79,11 @@ def config_section(algo: str, env_id: str, preset: str | None = None) -> dict[st
     ``<preset>-<env id>`` section)."""
     configs = config_sections(algo)
     key = f"{preset}-{env_id}" if preset else env_id
+    if key not in configs and not preset and DEFAULT_ENV in configs:
+        from search_coverage_envs import ENV_IDS
+
+        if env_id in ENV_IDS:  # a scene of ours without a section: the open room's default
+            return dict(configs[DEFAULT_ENV])
     if key not in configs:
         if preset:
             options = sorted({k.rsplit("-" + env_id, 1)[0] for k in configs if k.endswith(env_id) and k != env_id})
@@ -91,6 +96,7 @@ def config_section(algo: str, env_id: str, preset: str | None = None) -> dict[st
 # extractor.CPU_PRESET, and the configs write `dict(CPU_PRESET, raster_size=27)`. patched_zoo()
 # gives the zoo's eval the same names.
 CONFIG_NAMES: dict[str, Any] = {"dict": dict, "CPU_PRESET": CPU_PRESET}
+DEFAULT_ENV = "SearchCoverage-v0"  # the section a new scene of ours trains with until it has its own
 
 
 def config_kwargs(section: dict[str, Any], name: str) -> dict[str, Any]:
