@@ -18,6 +18,12 @@ def study_config(args) -> dict:
     """What every worker of a study must agree on (kept as the study's user attribute)."""
     for arch in args.archs:
         ArchSpec.parse(arch)
+    for seed in args.seeds:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"--seeds must be whole numbers >= 0, got {seed!r}")
+    for item in args.hyperparams or []:
+        if ":" not in item or not item.split(":", 1)[0]:
+            raise ValueError(f"-params expects key:value items, got {item!r}")
     if len(set(args.archs)) != len(args.archs) or len(set(args.seeds)) != len(args.seeds):
         raise ValueError(f"--archs and --seeds must be distinct, got {args.archs} and {args.seeds}")
     for name in ("n_timesteps", "eval_freq", "eval_episodes", "protocol_episodes", "protocol_steps"):
@@ -70,18 +76,52 @@ def check_study_config(config: dict) -> None:
         raise ValueError(f"--env {config['env']!r} with --env-kwargs {config['env_kwargs']}: {err}") from None
     vec = DummyVecEnv([lambda: env])
     cls = ALGORITHMS[config["algo"]]
+    # -params: each value as the zoo evaluates it; those that are the algorithm's arguments are
+    # built below with the rest (gamma:5 is refused here, before the study is stored).
+    params = _evaluated_params(config["hyperparams"])
+    accepted = _constructor_args(cls)
+    built = {k: v for k, v in params.items() if k in accepted}
     choices = [{}] + [{name: v} for name, values in config["factors"].items() for v in values]
     try:
         for arch in config["archs"]:
             for factor in choices[: 1 if arch != config["archs"][0] else None]:
                 pk = _policy_kwargs(section, config, arch)
-                cls(section["policy"], vec, buffer_size=1, learning_starts=0, policy_kwargs=pk,
-                    replay_buffer_kwargs=config_kwargs(section, "replay_buffer_kwargs"), **factor)
+                # a tiny buffer and no warm-up unless the factor or -params set them
+                kwargs = {"buffer_size": 1, "learning_starts": 0, **built, **factor}
+                cls(section["policy"], vec, policy_kwargs=pk,
+                    replay_buffer_kwargs=config_kwargs(section, "replay_buffer_kwargs"), **kwargs)
     except (TypeError, ValueError) as err:
         where = f"arch {arch}" + (f", --factor {next(iter(factor))}={next(iter(factor.values()))!r}" if factor else "")
-        raise ValueError(f"{where}, --widths {config['widths']}: {err}") from None
+        given = f", -params {config['hyperparams']}" if config["hyperparams"] else ""
+        raise ValueError(f"{where}, --widths {config['widths']}{given}: {err}") from None
     finally:
         vec.close()
+
+
+def _evaluated_params(hyperparams: dict[str, str]) -> dict:
+    """``-params`` values as rl_zoo3 reads them (Python expressions), or a ValueError naming the key."""
+    out = {}
+    for key, text in hyperparams.items():
+        try:
+            out[key] = eval(text) if isinstance(text, str) else text  # noqa: S307 - as the zoo's -params
+        except Exception as err:  # noqa: BLE001 - any failure is the user's text
+            raise ValueError(f"-params {key}:{text}: not a Python value the zoo can read ({type(err).__name__}: "
+                             f"{err})") from None
+    return out
+
+
+def _constructor_args(cls) -> set[str]:
+    """The keyword arguments ``cls`` and the SB3 classes it passes ``**kwargs`` to accept."""
+    import inspect
+
+    names = set()
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        names |= {p.name for p in inspect.signature(init).parameters.values()
+                  if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+    return names - {"self", "policy", "env", "policy_kwargs", "replay_buffer_kwargs", "_init_setup_model"}
 
 
 def _policy_kwargs(section: dict, config: dict, arch: str) -> dict:

@@ -286,6 +286,12 @@ def test_report_verdicts_on_hand_made_runs():
     (["--heartbeat", "60", "--grace-period", "30"], r"--grace-period \(30 s\) must exceed --heartbeat \(60 s\)"),
     (["--max-retry", "-2"], "--max-retry must be >= 0"),
     (["--n-trials", "0"], "--n-trials must be >= 1"),
+    # -params and --seeds are checked before they are stored (a stored typo locked the study)
+    (["-params", "gamma:5"], "gamma must be <= 1.0, got 5"),
+    (["-params", "learning_rate:-1"], "learning_rate must be > 0.0, got -1"),
+    (["-params", "gamma:(("], r"-params gamma:\(\(: not a Python value"),
+    (["-params", "gamma"], "-params expects key:value items, got 'gamma'"),
+    (["--seeds", "-1"], "--seeds must be whole numbers >= 0, got -1"),
 ])
 def test_a_typo_is_refused_before_the_study_stores_its_settings(tmp_path, extra, message):
     import re
@@ -297,3 +303,20 @@ def test_a_typo_is_refused_before_the_study_stores_its_settings(tmp_path, extra,
         main(cmd)
     assert re.search(message, str(exc.value)), str(exc.value)
     assert not os.path.exists(tmp_path / "study" / "journal.log")  # nothing stored: the fixed command runs
+
+
+@pytest.mark.parametrize("factor", ["buffer_size=1000,2000", "learning_starts=0,100", "gamma=0.9,0.99"])
+def test_valid_factors_pass_the_check_before_the_study(factor):
+    """buffer_size and learning_starts as factors were refused with "multiple values" (a regression)."""
+    import argparse
+
+    from sb3_pointcloud import study as study_cli
+
+    parser = argparse.ArgumentParser()
+    study_cli.add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["study", "--study-dir", "unused", "--archs", "Cs32h1", "--seeds", "0", "-n", "100",
+                              *TINY_STUDY, "--factor", factor])
+    config = st.study_config(args)
+    st.check_study_config(config)  # builds a model for every factor value: no error
+    name, values = st.parse_factor(factor)
+    assert config["factors"] == {name: values}
