@@ -186,11 +186,25 @@ def train(config: TrainConfig | list[str]) -> int:
     if not isinstance(config, TrainConfig):
         config = TrainConfig.from_argv(list(config))
     config.check()
+    prepare_storage(config)
     try:
         with patched_zoo():
             return _run(config)
     except ZooPatchError as err:
         raise SystemExit(str(err)) from None
+
+
+def prepare_storage(config: TrainConfig) -> None:
+    """``-optimize --storage FILE.log``: repair the Optuna journal first, as a study's is (a torn
+    line there made the zoo fail with a bare "Expecting value")."""
+    storage = config.zoo.get("storage")
+    if isinstance(storage, str) and storage.endswith(".log") and os.path.isfile(storage):
+        from .study.storage import prepare_journal
+
+        try:
+            prepare_journal(storage)
+        except ValueError as err:
+            raise SystemExit(f"--storage {storage!r}: {err}") from None
 
 
 def _conf_file(config: TrainConfig) -> str | None:

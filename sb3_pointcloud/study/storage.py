@@ -25,11 +25,7 @@ def open_storage(url: str | None, study_dir: str, heartbeat: int, grace: int, ma
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         lock = JournalFileOpenLock(path)
         if os.path.exists(path):
-            lock.acquire()
-            try:
-                repair_journal(path)
-            finally:
-                lock.release()
+            prepare_journal(path, lock)
         return JournalStorage(JournalFileBackend(path, lock_obj=lock))
     if "://" not in url:
         raise ValueError(f"--storage must be a journal file (*.log) or a database URL such as postgresql://..., got {url!r}")
@@ -37,13 +33,39 @@ def open_storage(url: str | None, study_dir: str, heartbeat: int, grace: int, ma
                       heartbeat_stale_trial_callback=_retry(max_retry), engine_kwargs={"pool_pre_ping": True})
 
 
-def repair_journal(path: str) -> list[int]:
-    """Drop the records of an Optuna journal file that cannot be read, before anyone appends.
+def prepare_journal(path: str, lock=None) -> list[int]:
+    """Repair ``path`` under its lock before anyone reads or appends; a journal on a read-only disk
+    (a finished study being reported) is only checked, without a lock. Returns the dropped lines."""
+    if not os.access(os.path.dirname(os.path.abspath(path)), os.W_OK) or not os.access(path, os.W_OK):
+        return repair_journal(path, write=False)
+    if lock is None:
+        from optuna.storages.journal import JournalFileOpenLock
 
-    A write cut short (a kill, a full disk) leaves a last line without its newline: Optuna skips
-    it on reading, but the next append lands on the same line and turns it into garbage, after
-    which every read fails. Here a torn last line and any line that is not JSON are removed;
-    the damaged file is kept beside it (``<path>.damaged-<ns>``) and a warning names the lines.
+        lock = JournalFileOpenLock(path)
+    lock.acquire()
+    try:
+        return repair_journal(path)
+    finally:
+        lock.release()
+
+
+def repair_journal(path: str, write: bool = True) -> list[int]:
+    """Make an Optuna journal file readable again without losing a finished trial, or refuse.
+
+    Checked line by line, as Optuna replays them: JSON, a record (an object with a known
+    ``op_code`` and a ``worker_id``), and one that Optuna's own replay accepts in its place.
+
+    - A last line that is a complete record and misses only its newline is kept (the newline added).
+    - A torn last line (a write cut short: not JSON), or a last record the replay refuses, is
+      dropped: nothing comes after it, and the trial it touched keeps its earlier records.
+    - A line that is JSON but no record (``{}``, ``[1, 2]``, an unknown op) created nothing, so
+      it is dropped wherever it is.
+    - A line anywhere else that cannot be read, or a record the replay refuses, is refused with
+      its line number and nothing is changed: dropping a trial's creation would renumber every
+      later trial and lose them.
+
+    The damaged file is kept beside it (``<path>.damaged-<ns>``), and a warning names the lines and
+    the trials they touched. With ``write=False`` (a read-only journal) a needed repair is refused.
     Call it under the journal's lock. Returns the 1-based numbers of the dropped lines.
     """
     import warnings
@@ -51,27 +73,75 @@ def repair_journal(path: str) -> list[int]:
     with open(path, "rb") as f:
         raw = f.read()
     lines = raw.split(b"\n")
-    torn = lines.pop()  # b"" when the file ends with a newline
-    bad = [i + 1 for i, line in enumerate(lines) if not _is_json(line)]
-    if not torn and not bad:
+    last = lines.pop()  # b"" when the file ends with a newline
+    missing_newline = False
+    if last:
+        lines.append(last)
+        missing_newline = True
+    verdicts = _check_records(lines)
+    drop, refuse, affected = [], [], set()
+    for number, (kind, detail, trial) in verdicts.items():
+        is_last = number == len(lines)
+        if kind in ("torn", "refused") and is_last:  # the last write: nothing after it to renumber
+            drop.append(number)
+            affected.add(trial if trial is not None else "unknown")
+        elif kind == "no record":
+            drop.append(number)
+        else:
+            refuse.append(f"line {number}: {detail}")
+    if refuse:
+        raise ValueError(f"journal {path}: {'; '.join(refuse)}. Nothing was changed: dropping such a line could lose "
+                         "the trials after it. Restore the journal from a copy, or remove the line by hand if you "
+                         "accept losing what it recorded")
+    if not drop and not missing_newline:
         return []
+    if not write:
+        raise ValueError(f"journal {path} needs a repair (line(s) {drop or [len(lines)]}) but is read-only: copy the "
+                         "study folder somewhere writable and run the command there")
     backup = f"{path}.damaged-{time.time_ns()}"
     shutil.copy2(path, backup)
-    keep = [line for i, line in enumerate(lines) if i + 1 not in bad]
-    dropped = bad + ([len(lines) + 1] if torn else [])
+    keep = [line for i, line in enumerate(lines, start=1) if i not in drop]
     atomic_write_bytes(path, b"".join(line + b"\n" for line in keep))
-    warnings.warn(f"journal {path}: dropped {len(dropped)} unreadable record(s) at line(s) {dropped} "
-                  f"({'a torn last line, ' if torn else ''}{len(bad)} not JSON); the damaged file is kept as {backup}",
-                  RuntimeWarning, stacklevel=2)
-    return dropped
+    if drop:
+        trials = sorted(affected, key=str)
+        warnings.warn(f"journal {path}: dropped {len(drop)} unreadable record(s) at line(s) {drop}; trials affected: "
+                      f"{len(trials)} {trials if trials else ''}(a torn write: its trial, if any, keeps its earlier "
+                      f"records); the damaged file is kept as {backup}", RuntimeWarning, stacklevel=2)
+    else:
+        warnings.warn(f"journal {path}: its last record missed its newline only; kept, the newline added "
+                      f"(the original is kept as {backup})", RuntimeWarning, stacklevel=2)
+    return drop
 
 
-def _is_json(line: bytes) -> bool:
-    try:
-        json.loads(line)
-        return True
-    except ValueError:
-        return False
+def _check_records(lines: list[bytes]) -> dict[int, tuple[str, str, int | None]]:
+    """Line number -> (kind, what is wrong, the trial id it names) for each line Optuna cannot replay:
+    kind "torn" (not JSON), "no record" (JSON but no known op) or "refused" (Optuna's replay fails)."""
+    import re
+
+    from optuna.storages.journal._storage import JournalOperation, JournalStorageReplayResult
+
+    replay = JournalStorageReplayResult("repair-")
+    ops = {int(op) for op in JournalOperation}
+    bad: dict[int, tuple[str, str, int | None]] = {}
+    for number, line in enumerate(lines, start=1):
+        try:
+            record = json.loads(line)
+        except ValueError:
+            found = re.search(rb'"trial_id":\s*(\d+)', line)
+            bad[number] = ("torn", "not JSON (a torn or garbled write)", int(found.group(1)) if found else None)
+            continue
+        if not isinstance(record, dict) or record.get("op_code") not in ops:
+            bad[number] = ("no record", "JSON but not an Optuna record", None)
+            continue
+        if not isinstance(record.get("worker_id"), str):  # a known op, damaged: it may have created a trial
+            bad[number] = ("refused", "an Optuna record without its worker_id", record.get("trial_id"))
+            continue
+        try:
+            replay.apply_logs([record])
+        except Exception as err:  # noqa: BLE001 - whatever Optuna's replay trips on
+            bad[number] = ("refused", f"a record Optuna cannot replay ({type(err).__name__}: {err})",
+                           record.get("trial_id"))
+    return bad
 
 
 def _retry(max_retry: int):
