@@ -267,21 +267,54 @@ def run_zoo(command: str, argv: list[str]) -> int:
         raise SystemExit(str(err)) from None
 
 
+# The errors a user's input can cause (a bad value or file, a wrong type, a missing key, a check,
+# memory, a database that refuses): one line each, with --debug for the traceback.
+USER_ERRORS = (ValueError, OSError, TypeError, KeyError, AssertionError, MemoryError)
+REEXEC_MARK = "SB3_POINTCLOUD_REEXEC"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """The CLI. A ``ValueError`` or ``OSError`` (a bad value, a missing or unwritable file) ends it
-    with one line that names the command, no traceback; ``--debug`` (anywhere) shows the traceback."""
+    """The CLI. An error that a user's input can cause ends it with one line that names the
+    command and the error, no traceback; ``--debug`` (anywhere) shows the traceback.
+
+    A PostgreSQL password in a ``--storage`` URL moves to ``PGPASSWORD``; when it came on the
+    process's own command line, the process then re-executes itself without it, so that it is
+    not readable in ``/proc/<pid>/cmdline`` (``ps``) while the study runs."""
     from .credentials import hide_storage_passwords, redact
 
-    argv = hide_storage_passwords(list(sys.argv[1:] if argv is None else argv))
+    from_command_line = argv is None
+    raw = list(sys.argv[1:] if argv is None else argv)
+    argv = hide_storage_passwords(raw)
+    if from_command_line and argv != raw and os.environ.get(REEXEC_MARK) != "1":
+        os.environ[REEXEC_MARK] = "1"
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.execv(sys.executable, [sys.executable, "-m", "sb3_pointcloud", *argv])
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
     try:
         return _dispatch(argv)
-    except (ValueError, OSError) as err:
-        if debug:
+    except Exception as err:
+        if debug or not _is_user_error(err):
             raise
         command = argv[0] if argv else "sb3-pointcloud"
-        raise SystemExit(f"sb3-pointcloud {command}: error: {redact(str(err))} (--debug shows the traceback)") from None
+        raise SystemExit(f"sb3-pointcloud {command}: error: {_one_line(err, redact)} (--debug shows the traceback)") from None
+
+
+def _is_user_error(err: BaseException) -> bool:
+    return isinstance(err, USER_ERRORS) or type(err).__name__ == "OperationalError"  # SQLAlchemy's, lazily
+
+
+def _one_line(err: BaseException, redact) -> str:
+    """The error's first line, its kind named where the message alone would not say it, passwords redacted."""
+    if type(err).__name__ == "OperationalError":  # SQLAlchemy: the driver's message names host and cause
+        cause = getattr(err, "orig", None) or err
+        first = next((line.strip() for line in str(cause).splitlines() if line.strip()), type(err).__name__)
+        return redact(f"cannot reach the database: {first}")
+    text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+    if isinstance(err, (ValueError, OSError)) and text:
+        return redact(text)
+    return redact(f"{type(err).__name__}: {text}" if text else type(err).__name__)
 
 
 def _dispatch(argv: list[str]) -> int:

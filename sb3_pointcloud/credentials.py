@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import re
 import sys
+from urllib.parse import unquote
 
 _URL_PASSWORD = re.compile(r"(?P<head>\b[A-Za-z][\w+.-]*://[^/\s:@]*):(?P<password>[^@\s/]*)@")
 _POSTGRES = re.compile(r"^postgres(ql)?(\+\w+)?://", re.IGNORECASE)
@@ -34,7 +35,7 @@ def hide_storage_passwords(argv: list[str]) -> list[str]:
     for item in argv:
         m = _URL_PASSWORD.search(item)
         if m and _POSTGRES.match(item[m.start():]):
-            password = m["password"]
+            password = unquote(m["password"])  # as SQLAlchemy decodes a URL's password
             current = os.environ.get("PGPASSWORD")
             if current is not None and current != password:
                 raise SystemExit("--storage: the URL's password differs from PGPASSWORD; give it in one place")

@@ -816,3 +816,69 @@ def test_a_damaged_journal_loses_only_its_unreadable_records(case, content, drop
     assert len(backups) == (1 if dropped else 0) and len(caught) == (1 if dropped else 0)
     if dropped:
         assert backups[0].read_bytes() == content and f"line(s) {dropped}" in str(caught[0].message)
+
+
+def test_a_url_encoded_password_is_decoded_as_sqlalchemy_does(monkeypatch):
+    from sqlalchemy.engine import make_url
+
+    from sb3_pointcloud.credentials import hide_storage_passwords
+
+    monkeypatch.delenv("PGPASSWORD", raising=False)
+    url = "postgresql://ana:p%40ss%3Aw%2Frd@db.lan:5432/runs"
+    out = hide_storage_passwords(["study", "--storage", url])
+    assert os.environ["PGPASSWORD"] == make_url(url).password == "p@ss:w/rd"
+    assert out == ["study", "--storage", "postgresql://ana@db.lan:5432/runs"]
+
+
+def test_a_password_on_the_command_line_is_gone_from_the_process_after_a_re_exec(monkeypatch):
+    from sb3_pointcloud import cli
+
+    monkeypatch.delenv("PGPASSWORD", raising=False)
+    monkeypatch.delenv(cli.REEXEC_MARK, raising=False)
+    monkeypatch.setattr(sys, "argv", ["sb3-pointcloud", "study-report", "--storage", "postgresql://ana:s3cret@h/db"])
+    calls = []
+
+    def fake_execv(path, args):
+        calls.append(args)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(cli.os, "execv", fake_execv)
+    with pytest.raises(SystemExit):
+        cli.main()
+    assert calls and not any("s3cret" in a for a in calls[0]) and "postgresql://ana@h/db" in calls[0]
+    assert os.environ["PGPASSWORD"] == "s3cret" and os.environ[cli.REEXEC_MARK] == "1"
+
+
+def test_an_unreachable_database_is_one_line_with_its_host_and_no_password(tmp_path):
+    pytest.importorskip("psycopg")
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = _cli("study-report", "--study-dir", str(tmp_path), "--storage", f"postgresql://ana:s3cret@127.0.0.1:{port}/db",
+               cwd=tmp_path)
+    assert out.returncode != 0 and "Traceback" not in out.stderr, out.stderr[-2000:]
+    assert "cannot reach the database" in out.stderr and "127.0.0.1" in out.stderr and "s3cret" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) <= 3, out.stderr
+
+
+@pytest.mark.parametrize("error, shown", [
+    (TypeError("unsupported operand"), "TypeError: unsupported operand"),
+    (KeyError("n_atoms"), "KeyError: 'n_atoms'"),
+    (AssertionError("the trained_agent must be a valid path"), "AssertionError: the trained_agent must be a valid path"),
+    (MemoryError(), "MemoryError"),
+    (ValueError("bad value\nsecond line"), "bad value"),
+])
+def test_every_user_error_class_is_one_line_and_debug_shows_the_traceback(monkeypatch, error, shown):
+    from sb3_pointcloud import cli
+
+    def boom(argv):
+        raise error
+
+    monkeypatch.setattr(cli, "_dispatch", boom)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["evaluate"])
+    assert str(exc.value) == f"sb3-pointcloud evaluate: error: {shown} (--debug shows the traceback)"
+    with pytest.raises(type(error)):
+        cli.main(["evaluate", "--debug"])
