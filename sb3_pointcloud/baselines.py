@@ -47,7 +47,10 @@ def _attr(env, name):
 
 
 class Baseline:
-    """Common ``predict``; subclasses give ``act(obs) -> int``."""
+    """Common ``predict``; subclasses give ``act(obs) -> int``.
+
+    :param env: the env it plays (read through its wrappers: masks, ``peek``, pose)
+    """
 
     name = "baseline"
     accepts_action_masks = False  # baselines read the env's masks themselves
@@ -96,6 +99,12 @@ class GreedyOracle(Baseline):
 
 
 class RandomLegal(Baseline):
+    """A uniformly random legal action at each step (the paper's random baseline).
+
+    :param env: the env it plays
+    :param seed: the generator's seed
+    """
+
     name = "random"
 
     def __init__(self, env, seed: int = 0) -> None:
@@ -110,6 +119,12 @@ LOOKAHEAD_MAX_DEPTH = 4  # 6^k action sequences per step: 1,296 at k = 4, minute
 
 
 class Lookahead(GreedyOracle):
+    """The best k-step path by the simulator's ``peek_path`` (an oracle); it takes the path's first move.
+
+    :param env: the env it plays (its ``peek_path``)
+    :param k: the depth, 1 to 4
+    """
+
     def __init__(self, env, k: int = 2) -> None:
         super().__init__(env)
         if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= LOOKAHEAD_MAX_DEPTH:
@@ -356,6 +371,12 @@ def floor_view(sensor) -> tuple[float, float]:
 
 
 class Lawnmower(_Navigator):
+    """Sweeps the room in parallel lanes, line by line, as a lawnmower does.
+
+    :param env: the env it plays
+    :param spacing: cells between the sweep's lanes
+    """
+
     name = "lawnmower"
 
     def __init__(self, env, spacing: int = 3) -> None:

@@ -259,6 +259,12 @@ class SumTree:
 class PrioritizedSampler:
     """Slot i drawn with probability p_i^alpha / sum p^alpha; new slots get the largest priority
     so far; importance weights (N P(i))^-beta divided by the batch's largest, beta annealed.
+
+    :param capacity: slots of the ring it samples
+    :param alpha: the priority exponent
+    :param beta: the importance-weight exponent at the start
+    :param beta_final: the exponent at the end of training (annealed linearly)
+    :param eps: added to each |TD error|
     """
 
     def __init__(self, capacity: int, alpha: float = 0.5, beta: float = 0.4, beta_final: float = 1.0,

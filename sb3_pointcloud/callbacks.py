@@ -127,6 +127,10 @@ class MaskedEvalCallback(MaskableEvalCallback):
     threads: ``time.process_time``) as ``time/cpu_seconds``, and, with a ``log_path``, in
     ``evaluations_cpu.json`` beside ``evaluations.npz``: the curve of score against CPU time.
     A model with ``on_evaluation(mean_reward)`` (Rainbow: the margin's fade) is told each score.
+
+    :param use_masking: evaluate with the env's action masks (the deployed policy)
+    :param args: SB3's EvalCallback arguments
+    :param kwargs: SB3's EvalCallback keyword arguments
     """
 
     def _on_step(self) -> bool:

@@ -121,6 +121,11 @@ class EpsilonGreedy:
     policy that comes back to an identical observation (nothing new seen since it was last
     there) repeats the same cycle until the episode ends; the random steps break such cycles.
     One generator, seeded once, so an evaluation is reproducible.
+
+    :param agent: the agent to wrap (SB3's ``predict``)
+    :param epsilon: the share of steps that take a random legal action
+    :param n_actions: the action space's size
+    :param seed: the generator's seed
     """
 
     accepts_action_masks = True
@@ -154,6 +159,9 @@ class LoopBreaker:
     masks of the legal actions tried least often there: the first visit is the agent's own
     choice, a repeat gets its best untried action, and so on. No randomness; needs an agent
     that takes ``action_masks``.
+
+    :param agent: the agent to wrap (SB3's ``predict``)
+    :param n_actions: the action space's size
     """
 
     accepts_action_masks = True
@@ -192,6 +200,10 @@ class GainFirst:
     much, the agent's own masked Q-argmax decides. Deterministic; ``gain_steps`` counts the
     steps the gain head decided. With ``threshold`` above anything the head predicts it is
     the plain agent.
+
+    :param agent: a model with a gain head (Rainbow with ``aux_gain_coef`` > 0)
+    :param threshold: points: the head's best prediction must reach it to be taken
+    :param n_actions: the action space's size
     """
 
     accepts_action_masks = True

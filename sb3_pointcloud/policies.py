@@ -214,7 +214,12 @@ def _defaults(kwargs: dict, **flags) -> dict:
 
 
 class DuelingDQNPolicy(NeighbourPolicyMixin, DQNPolicy):
-    """DQN policy with the point-cloud extractor and a dueling Q head (spectral norm on)."""
+    """DQN policy with the point-cloud extractor and a dueling Q head (spectral norm on).
+
+    :param spectral_norm: spectral norm on each stream's first layer
+    :param dueling: value and advantage streams (False: one stream)
+    :param kwargs: SB3's DQNPolicy arguments (``net_arch``, ``features_extractor_kwargs``, ...)
+    """
 
     def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
         self.spectral_norm, self.dueling = spectral_norm, dueling
@@ -229,7 +234,12 @@ class DuelingDQNPolicy(NeighbourPolicyMixin, DQNPolicy):
 
 
 class DuelingQRDQNPolicy(NeighbourPolicyMixin, QRDQNPolicy):
-    """QR-DQN policy with the point-cloud extractor and a dueling quantile head."""
+    """QR-DQN policy with the point-cloud extractor and a dueling quantile head.
+
+    :param spectral_norm: spectral norm on each stream's first layer
+    :param dueling: value and advantage streams (False: one stream)
+    :param kwargs: sb3-contrib's QRDQNPolicy arguments (``n_quantiles``, ``net_arch``, ...)
+    """
 
     def __init__(self, *args, spectral_norm: bool = True, dueling: bool = True, **kwargs) -> None:
         self.spectral_norm, self.dueling = spectral_norm, dueling
