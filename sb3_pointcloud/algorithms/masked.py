@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import pathlib
-import tempfile
 from collections import deque
 from contextlib import nullcontext
 
@@ -20,6 +19,7 @@ import torch as th
 
 from ..buffers import PointCloudReplayBuffer
 from ..checks import check_algorithm_kwargs, check_bool, check_number
+from ..io import atomic_write
 from ..masks import env_masks, validate_masks
 
 # The episode statistics logged by default (SearchCoverageEnv's info keys; absent keys are skipped).
@@ -350,18 +350,8 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
             target = target.with_name(target.name + ".zip")
         if target.is_dir():
             raise ValueError(f"cannot save the model to {str(target)!r}: it is a folder")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                super().save(fh, exclude, include)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.remove(tmp)
-            raise
+        save = super().save
+        atomic_write(str(target), lambda fh: save(fh, exclude, include), binary=True)
 
     def _excluded_save_params(self) -> list[str]:
         # A callable collision reward may close over an env (and its open files): not saved.
