@@ -94,6 +94,9 @@ def cmd_evaluate(args) -> int:
                 agent = load_agent(spec, env, seed=args.seed)
             except ValueError as err:
                 raise SystemExit(f"--agents {spec!r}: {err}") from None
+            if args.plan is not None and spec.endswith(".zip"):
+                planner = _planner(args.plan, agent, env, spec)
+                agent, label = planner, f"{label} (plan={planner.name})"
             if args.gain_first is not None and spec.endswith(".zip"):
                 try:
                     agent = GainFirst(agent, args.gain_first, env.action_space.n)
@@ -109,7 +112,7 @@ def cmd_evaluate(args) -> int:
             bar.set_description(label)
             runs[label] = run_agent(agent, env, args.episodes, args.steps, seed=args.seed, progress=bar)
     meta = {"env": args.env, "env_kwargs": env_kwargs, "episodes": args.episodes, "steps": args.steps,
-            "epsilon": args.epsilon, "break_loops": args.break_loops, "gain_first": args.gain_first}
+            "epsilon": args.epsilon, "break_loops": args.break_loops, "gain_first": args.gain_first, "plan": args.plan}
     with staged_folder(args.out, EVALUATE_FILES) as stage:  # replaces our files only
         summary = write_results(runs, stage, args.seed, meta)
     print(f"{'agent':24s} {'points@' + str(args.steps):>16s} {'IQM':>8s} {'AUC':>14s} {'1st target':>10s} {'coll':>5s}")
@@ -119,6 +122,24 @@ def cmd_evaluate(args) -> int:
               f" {ft if ft is not None else float('nan'):10.1f} {s['collisions']:5d}")
     print(f"wrote {os.path.join(args.out, 'episodes.csv')}, summary.json, comparison.png")
     return 0
+
+
+def _planner(name: str, agent, env, spec: str):
+    from .planner import make_planner
+
+    try:
+        return make_planner(name or None, agent, env)
+    except ValueError as err:
+        raise SystemExit(f"--plan with {spec!r}: {err}") from None
+
+
+def _add_plan(parser) -> None:
+    from .planner import DEFAULT_PLANNER, PLANNERS
+
+    parser.add_argument("--plan", nargs="?", const="", default=None, metavar="NAME",
+                        help=f"model agents plan over the map of what they have seen (reads only the observations); "
+                             f"--plan alone: {DEFAULT_PLANNER}; NAME: one of {', '.join(PLANNERS)}. Default: off, "
+                             "the network alone")
 
 
 def cmd_plot_training(args) -> int:
@@ -144,6 +165,8 @@ def cmd_record_episode(args) -> int:
         agent = load_agent(args.agent, env, seed=args.seed)
     except ValueError as err:
         raise SystemExit(f"--agent {args.agent!r}: {err}") from None
+    if args.plan is not None and args.agent.endswith(".zip"):
+        agent = _planner(args.plan, agent, env, args.agent)
     frames, info = record_episode(agent, env, args.steps, args.seed, render=True)
     images = [f.pop("image") for f in frames]
     grid = frames[0]["grid_shape"]
@@ -185,6 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="model agents with a gain head take the action their head predicts to bring the most "
                         "points while that prediction is at least POINTS, their Q-argmax otherwise (a test-time "
                         "rule; it reads only the observation). Default: off, plain play")
+    _add_plan(e)
     e.add_argument("--no-progress", action="store_true")
     e.add_argument("--overwrite", action="store_true",
                    help="replace the results already in --out (its episodes.csv, summary.json, comparison.png only)")
@@ -205,6 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, help="the layout: reset(seed=SEED), as the protocol's episode SEED")
     r.add_argument("--out", default="results/episode", help="folder for trajectory.png, episode.gif, cloud.ply")
     r.add_argument("--overwrite", action="store_true", help="replace the files already in --out")
+    _add_plan(r)
     r.set_defaults(func=cmd_record_episode)
 
     from . import main_job, report, study, study_report

@@ -14,7 +14,7 @@ PKG = os.path.dirname(sb3_pointcloud.__file__)
 # floor 0: core (the agent's parts); 1: the rl_zoo3 adapter; 2: experiments; 3: the interface.
 FLOORS = {
     0: {"arch", "point_ops", "extractor", "policies", "buffers", "masks", "io", "stats", "plots", "wrappers",
-        "baselines", "callbacks", "model_files", "credentials", "checks", "presets", "algorithms",
+        "baselines", "planner", "callbacks", "model_files", "credentials", "checks", "presets", "algorithms",
         "algorithms.dqn", "algorithms.qrdqn", "algorithms.rainbow",
         "algorithms.masked", "algorithms.registry", "__init__"},
     1: {"zoo", "zoo.registry", "zoo.patches", "zoo.parser"},
