@@ -27,18 +27,20 @@ EVALUATE_FILES = ("episodes.csv", "summary.json", "comparison.png")
 EPISODE_FILES = ("trajectory.png", "episode.gif", "cloud.ply")
 
 
-def check_out_dir(flag: str, path: str, overwrite: bool | None = None, names: tuple[str, ...] = ()) -> None:
-    """Refuse an output folder that is a file, a symlink, or a folder that holds more than results
-    (the working directory, the home folder, a folder above the working directory), or one that
-    cannot be made, before any work starts; with ``overwrite=False``, also one that already holds
-    any of the command's files ``names``."""
+def check_out_dir(flag: str, path: str, overwrite: bool | None = None, names: tuple[str, ...] = (),
+                  own_folder: bool = True) -> None:
+    """Refuse an output folder that is a file, a symlink, or one that cannot be made, before any
+    work starts; with ``own_folder`` (a command's results folder) also a folder that holds more
+    than results (the working directory, the home folder, a folder above the working directory);
+    with ``overwrite=False``, also one that already holds any of the command's files ``names``."""
     if os.path.islink(path.rstrip(os.sep) or path):
         raise SystemExit(f"{flag} {path!r} is a symlink: give the folder itself")
     if os.path.exists(path) and not os.path.isdir(path):
         raise SystemExit(f"{flag} {path!r} is a file; it must be a folder (it gets several files)")
     real, cwd = os.path.realpath(path), os.path.realpath(os.getcwd())
-    if real in (cwd, os.path.realpath(os.path.expanduser("~")), os.path.realpath(os.sep)) \
-            or cwd.startswith(real.rstrip(os.sep) + os.sep):
+    shared = real in (cwd, os.path.realpath(os.path.expanduser("~")), os.path.realpath(os.sep)) \
+        or cwd.startswith(real.rstrip(os.sep) + os.sep)
+    if own_folder and shared:
         raise SystemExit(f"{flag} {path!r} is the working directory, the home folder or a folder above them: "
                          "give a folder of its own for the results")
     if overwrite is False and os.path.isdir(path) and any(os.path.exists(os.path.join(path, n)) for n in names):
@@ -56,7 +58,7 @@ def check_out_file(flag: str, path: str) -> None:
     """Refuse an output file path that is a folder or whose folder cannot be made."""
     if os.path.isdir(path):
         raise SystemExit(f"{flag} {path!r} is a folder; give a file name such as training.png")
-    check_out_dir(flag, os.path.dirname(os.path.abspath(path)))
+    check_out_dir(flag, os.path.dirname(os.path.abspath(path)), own_folder=False)  # a file may go anywhere
 
 
 def agent_env_kwargs(spec: str, env_kwargs: dict, steps: int | None) -> dict:
