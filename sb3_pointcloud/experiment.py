@@ -241,9 +241,6 @@ def _run(config: TrainConfig) -> int:
     for key, value in {**config.zoo, **{f.name: getattr(config, f.name) for f in fields(config)
                                         if f.name != "zoo"}}.items():
         setattr(args, key, value)
-    args.conf_file = _conf_file(config)
-    args.n_timesteps = -1 if config.n_timesteps is None else config.n_timesteps
-    args.hyperparams = dict(config.hyperparams) or None
     for module in args.gym_packages:
         importlib.import_module(module)
     if args.env not in gym.envs.registry:
@@ -251,6 +248,9 @@ def _run(config: TrainConfig) -> int:
 
         raise SystemExit(f"--env {args.env!r}: {args.env} not found in gym registry (ours: {', '.join(ENV_IDS)}; "
                          "other packages: --gym-packages)")
+    args.conf_file = _conf_file(config)
+    args.n_timesteps = -1 if config.n_timesteps is None else config.n_timesteps
+    args.hyperparams = dict(config.hyperparams) or None
     if args.seed < 0:
         args.seed = np.random.randint(2**32 - 1, dtype="int64").item()
     set_random_seed(args.seed)

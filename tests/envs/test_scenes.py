@@ -19,13 +19,16 @@ def _corridor() -> np.ndarray:
 
 
 @pytest.fixture
-def corridor(monkeypatch):
-    monkeypatch.setattr(scene, "SCENES", dict(scene.SCENES))
-    monkeypatch.setattr(search_coverage_envs, "ENV_IDS", dict(search_coverage_envs.ENV_IDS))
+def corridor():
+    """The toy scene and its id in the real tables (every module reads those), taken out after."""
     scene.register_scene("toy_corridor", _corridor, obstacles=1)
     search_coverage_envs.register_env_id("SearchCoverage-ToyCorridor-v0", scene="toy_corridor", n_targets=1)
-    yield "SearchCoverage-ToyCorridor-v0"
-    gym.envs.registry.pop("SearchCoverage-ToyCorridor-v0", None)
+    try:
+        yield "SearchCoverage-ToyCorridor-v0"
+    finally:
+        scene.SCENES.pop("toy_corridor", None)
+        search_coverage_envs.ENV_IDS.pop("SearchCoverage-ToyCorridor-v0", None)
+        gym.envs.registry.pop("SearchCoverage-ToyCorridor-v0", None)
 
 
 def test_a_registered_scene_is_a_working_env(corridor):

@@ -789,11 +789,14 @@ def test_a_postgres_password_moves_to_pgpassword_and_leaves_argv(monkeypatch):
         hide_storage_passwords(["--storage", "postgresql://ana:other@h/d"])
 
 
-JOURNAL_LINES = [b'{"op_code": 0, "worker_id": "a"}', b'{"op_code": 4, "worker_id": "a"}']
-JOURNAL_CASES = [
+JOURNAL_LINES = [b'{"op_code": 0, "worker_id": "a", "study_name": "s", "directions": [1]}',
+                 b'{"op_code": 4, "worker_id": "a", "study_id": 0, "datetime_start": null}']
+JOURNAL_CASES = [  # (case, content, dropped lines, or the refusal's message)
     ("torn last line", b"\n".join(JOURNAL_LINES) + b'\n{"op_code": 5, "wor', [3]),
-    ("garbage line", JOURNAL_LINES[0] + b"\n\x00\x00garbage\n" + JOURNAL_LINES[1] + b"\n", [2]),
-    ("garbage and torn", JOURNAL_LINES[0] + b"\nnot json\n" + JOURNAL_LINES[1] + b"\n{", [2, 4]),
+    ("no record in the middle", JOURNAL_LINES[0] + b"\n{}\n" + JOURNAL_LINES[1] + b"\n", [2]),
+    ("garbage line", JOURNAL_LINES[0] + b"\n\x00\x00garbage\n" + JOURNAL_LINES[1] + b"\n", "line 2: not JSON"),
+    ("garbage and torn", JOURNAL_LINES[0] + b"\nnot json\n" + JOURNAL_LINES[1] + b"\n{", "line 2: not JSON"),
+    ("a last record missing its newline", b"\n".join(JOURNAL_LINES), []),
     ("intact", b"\n".join(JOURNAL_LINES) + b"\n", []),
     ("empty", b"", []),
 ]
@@ -807,13 +810,19 @@ def test_a_damaged_journal_loses_only_its_unreadable_records(case, content, drop
 
     path = tmp_path / "journal.log"
     path.write_bytes(content)
+    if isinstance(dropped, str):  # refused: nothing changes, no backup
+        with pytest.raises(ValueError, match=dropped):
+            repair_journal(str(path))
+        assert path.read_bytes() == content and not list(tmp_path.glob("journal.log.damaged-*"))
+        return
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         assert repair_journal(str(path)) == dropped
     kept = [line for line in path.read_bytes().split(b"\n") if line]
     assert kept == [line for line in JOURNAL_LINES if line in content]  # every whole record stays, in order
+    changed = dropped or (content and not content.endswith(b"\n"))
     backups = list(tmp_path.glob("journal.log.damaged-*"))
-    assert len(backups) == (1 if dropped else 0) and len(caught) == (1 if dropped else 0)
+    assert len(backups) == (1 if changed else 0) and len(caught) == (1 if changed else 0)
     if dropped:
         assert backups[0].read_bytes() == content and f"line(s) {dropped}" in str(caught[0].message)
 
