@@ -7,7 +7,7 @@ Reads each folder's ``episodes.csv`` (the same layouts for every agent: run with
 agent, and writes to ``--out``:
 
 - ``report.md`` / ``report.json``: for each seed, the reference and every other agent, the mean
-  points at steps 5, 20, 50 and the last, and the area under the curve (mean points over steps
+  points at steps 5, 10, 20, 50 and the last, and the area under the curve (mean points over steps
   1..T); over the seeds, their mean with a 95 % t-interval, the IQM over runs x layouts with a
   stratified-bootstrap CI, and the probability of improvement over the reference (rliable);
 - ``curves.png``: mean points against steps, the seeds' mean with its band against each other agent.
@@ -25,7 +25,7 @@ import numpy as np
 from . import stats
 from .io import atomic_write
 
-STEPS = (5, 20, 50)  # the table's early columns; the last step and the area follow
+STEPS = (5, 10, 20, 50)  # the table's early columns; the last step and the area follow
 
 
 def load_episodes(path: str) -> dict[str, np.ndarray]:
