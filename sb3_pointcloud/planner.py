@@ -149,11 +149,12 @@ class Rule:
         return int(np.argmax(np.where(mask, gains + self.value * q, -np.inf)))
 
 
-# The planners by name; `--plan` alone selects the first. Chosen on layouts 1000-1029
-# (docs/results.md, "Planning over the seen map").
+# The planners by name; `--plan` alone selects the first: the seen map's best two-step path while
+# anything is in view, the learned Q once nothing is. Chosen on layouts 1000-1029 with the shipped
+# agent: threshold 0, 4, 10, 20 and mix 0.1, 0.3, 1 (docs/results.md, "Planning over the seen map").
 PLANNERS: dict[str, Rule] = {
-    "seen2-threshold": Rule("threshold", 4.0),
-    "seen2-mix": Rule("mix", 0.5),
+    "seen2": Rule("threshold", 0.0),
+    "seen2-mix": Rule("mix", 0.1),
 }
 DEFAULT_PLANNER = next(iter(PLANNERS))
 

@@ -113,7 +113,46 @@ def test_the_planner_plays_a_model_with_sb3s_predict_and_stays_legal():
             if term or trunc:
                 break
         assert not info["collided"] and planner.forwards == 30
-        if name == "seen2-threshold":  # the seen map's gains lead while they are large: it gains (an untrained Q may not)
+        if name == "seen2":  # the seen map's gains lead while they are large: it gains (an untrained Q may not)
             assert total > 0
-    with pytest.raises(ValueError, match="unknown planner 'nosuch'; choose from seen2-threshold"):
+    with pytest.raises(ValueError, match="unknown planner 'nosuch'; choose from seen2, seen2-mix"):
         SeenPlanner(model, env, "nosuch")
+
+
+@pytest.mark.parametrize("text, rule", [("seen2", PLANNERS["seen2"]), ("threshold:4", Rule("threshold", 4.0)),
+                                        ("mix:0.25", Rule("mix", 0.25))])
+def test_planner_names_and_spelled_rules(text, rule):
+    from sb3_pointcloud.planner import parse_rule
+
+    assert parse_rule(text) == rule
+
+
+@pytest.mark.parametrize("text", ["nosuch", "mix:-1", "threshold:", "threshold:nan", "mix:x", "pick:1"])
+def test_bad_planner_names_are_refused_with_the_choices(text):
+    from sb3_pointcloud.planner import parse_rule
+
+    with pytest.raises(ValueError, match=f"unknown planner {text!r}; choose from seen2, seen2-mix, or threshold"):
+        parse_rule(text)
+
+
+def test_evaluate_plans_with_plan_alone_and_names_the_planner(tmp_path):
+    import json
+
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_pointcloud import CollisionFreeWrapper, Rainbow
+    from sb3_pointcloud.cli import main
+    from sb3_pointcloud.presets import TINY_EXTRACTOR
+
+    kw = {**KW, "max_episode_steps": 20, "time_horizon": 20}
+    venv = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**kw)), n_envs=1, seed=0)
+    model = Rainbow("PointCloudPolicy", venv, learning_starts=10, buffer_size=100, batch_size=8, seed=0,
+                    policy_kwargs={"features_extractor_kwargs": TINY_EXTRACTOR, "net_arch": [16], "n_atoms": 11})
+    model.save(tmp_path / "tiny.zip")
+    main(["evaluate", "--agents", str(tmp_path / "tiny.zip"), "--plan", "--episodes", "1", "--steps", "5",
+          "--env-kwargs", "sensor_resolution:(80,48)", "--out", str(tmp_path / "ev"), "--no-progress"])
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert [a.split("/")[-1] for a in summary["agents"]] == ["tiny (plan=seen2)"] and summary["meta"]["plan"] == ""
+    with pytest.raises(SystemExit, match="--plan with .*unknown planner 'x'"):
+        main(["evaluate", "--agents", str(tmp_path / "tiny.zip"), "--plan", "x", "--episodes", "1", "--steps", "5",
+              "--env-kwargs", "sensor_resolution:(80,48)", "--out", str(tmp_path / "ev2"), "--no-progress"])
