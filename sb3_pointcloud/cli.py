@@ -263,10 +263,20 @@ def run_zoo(command: str, argv: list[str]) -> int:
     ours = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     ours.add_argument("--algo", default="rainbow")
     ours.add_argument("--unmasked", action="store_true", help="play the unmasked argmax")
+    ours.add_argument("--plan", nargs="?", const="", default=None, help="play through the seen-map planner")
     known, rest = ours.parse_known_args(list(argv))
     argv, unmasked = ["--algo", known.algo, *rest], known.unmasked
+    if known.plan is not None:
+        from .planner import DEFAULT_PLANNER, parse_rule
+
+        if unmasked:
+            raise SystemExit("--plan plays masked: drop --unmasked")
+        try:
+            parse_rule(known.plan or DEFAULT_PLANNER)
+        except ValueError as err:
+            raise SystemExit(f"--plan: {err}") from None
     try:
-        with patched_zoo(inference=True, masked=not unmasked):
+        with patched_zoo(inference=True, masked=not unmasked, plan=known.plan):
             if command == "enjoy":
                 from gymnasium.error import DependencyNotInstalled
                 from rl_zoo3.enjoy import enjoy

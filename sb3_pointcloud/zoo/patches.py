@@ -53,9 +53,22 @@ class PlayEnv:
     which yields it; the remembering ``create_test_env`` sets it and the inference classes read
     its masks (passed to both explicitly, no state on a class)."""
 
-    def __init__(self, masked: bool = True) -> None:
+    def __init__(self, masked: bool = True, plan: str | None = None) -> None:
         self.env = None
         self.masked = masked
+        self.plan = plan  # None: the network alone; "" or a name: that planner (planner.PLANNERS)
+        self._planner = None
+
+    def planner(self, model):
+        """The seen-map planner around ``model`` on the play env's first env (built once)."""
+        if self._planner is None:
+            from ..planner import make_planner
+
+            envs = getattr(self.env, "envs", None)
+            if not envs:
+                raise ValueError("--plan needs the play env in this process (a DummyVecEnv)")
+            self._planner = make_planner(self.plan or None, model, envs[0])
+        return self._planner
 
     def masks(self):
         """(n_envs, A) legal actions of the play env, or None (no env, unmasked play, or no masks)."""
@@ -101,18 +114,19 @@ def check_zoo(play: bool = False) -> None:
 
 
 @contextmanager
-def patched_zoo(inference: bool = False, masked: bool = True):
+def patched_zoo(inference: bool = False, masked: bool = True, plan: str | None = None):
     """rl_zoo3 with our algorithms, samplers, masked evaluation and resumable step count.
 
     :param inference: register the algorithms with ``load(buffer_size=1)`` and a masked
         ``predict`` (enjoy, videos)
     :param masked: with ``inference``, play with the play env's action masks
+    :param plan: with ``inference``, play through this seen-map planner (None: the network alone)
     :return: (as the context's value) the :class:`PlayEnv` that enjoy / record-video fill
     """
     from ..callbacks import MaskedEvalCallback, MaskedTrialEvalCallback
 
     check_zoo(play=inference)
-    play = PlayEnv(masked)
+    play = PlayEnv(masked, plan)
     play_patches = []
     if inference:
         for module, path, _ in PATCHED_FOR_PLAY:
@@ -243,6 +257,8 @@ def _small_buffer_load(cls: type, play: PlayEnv) -> type:
         def predict(self, observation, state=None, episode_start=None, deterministic=False, action_masks=None):
             if action_masks is None:  # the zoo's enjoy / record_video pass none: the play env's
                 action_masks = play.masks()
+            if play.plan is not None:  # --plan: the seen-map planner decides, with the same masks
+                return play.planner(self).predict(observation, state, episode_start, deterministic, action_masks)
             return super().predict(observation, state, episode_start, deterministic, action_masks=action_masks)
 
     Inference.__name__, Inference.__qualname__ = cls.__name__, cls.__qualname__

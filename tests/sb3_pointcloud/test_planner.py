@@ -156,3 +156,19 @@ def test_evaluate_plans_with_plan_alone_and_names_the_planner(tmp_path):
     with pytest.raises(SystemExit, match="--plan with .*unknown planner 'x'"):
         main(["evaluate", "--agents", str(tmp_path / "tiny.zip"), "--plan", "x", "--episodes", "1", "--steps", "5",
               "--env-kwargs", "sensor_resolution:(80,48)", "--out", str(tmp_path / "ev2"), "--no-progress"])
+
+
+def test_enjoy_plays_the_shipped_agent_through_the_planner(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.join(os.path.dirname(__file__), "..", "..")
+    out = subprocess.run([sys.executable, "-m", "sb3_pointcloud", "enjoy", "--algo", "rainbow", "--env",
+                          "SearchCoverage-v0", "-f", os.path.join(root, "pretrained"), "--no-render", "-n", "40",
+                          "--plan"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    bad = subprocess.run([sys.executable, "-m", "sb3_pointcloud", "enjoy", "--algo", "rainbow", "--env",
+                          "SearchCoverage-v0", "-f", os.path.join(root, "pretrained"), "--plan", "nosuch"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert bad.returncode != 0 and "--plan: unknown planner 'nosuch'" in bad.stderr
