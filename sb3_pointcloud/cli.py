@@ -22,6 +22,7 @@ import sys
 
 from .experiment import check_key_values, make_env, parse_kwargs, train
 from .io import staged_folder
+from .model_files import play_env_kwargs
 
 EVALUATE_FILES = ("episodes.csv", "summary.json", "comparison.png")
 EPISODE_FILES = ("trajectory.png", "episode.gif", "cloud.ply")
@@ -61,18 +62,6 @@ def check_out_file(flag: str, path: str) -> None:
     check_out_dir(flag, os.path.dirname(os.path.abspath(path)), own_folder=False)  # a file may go anywhere
 
 
-def agent_env_kwargs(spec: str, env_kwargs: dict, steps: int | None) -> dict:
-    """``env_kwargs`` plus, for a model file, the memory options it was trained with (trail, time
-    feature), unless ``env_kwargs`` says otherwise: a saved model plays without repeating them."""
-    from .model_files import model_env_options
-
-    kwargs = dict(env_kwargs)
-    if spec.endswith(".zip") and os.path.exists(spec):
-        for key, value in model_env_options(spec, steps).items():
-            kwargs.setdefault(key, value)
-    return kwargs
-
-
 def cmd_evaluate(args) -> int:
     from tqdm.auto import tqdm
 
@@ -91,7 +80,7 @@ def cmd_evaluate(args) -> int:
     runs = {}
     with tqdm(total=len(args.agents) * args.episodes * args.steps, unit="step", disable=args.no_progress) as bar:
         for spec, label in zip(args.agents, labels):
-            env = make_env(args.env, agent_env_kwargs(spec, env_kwargs, args.steps), args.steps)
+            env = make_env(args.env, play_env_kwargs(env_kwargs, spec, args.steps), args.steps)
             try:
                 agent = load_agent(spec, env, seed=args.seed)
             except ValueError as err:
@@ -161,7 +150,7 @@ def cmd_record_episode(args) -> int:
     from .plots import plot_episode, write_gif, write_ply
 
     check_out_dir("--out", args.out, overwrite=args.overwrite, names=EPISODE_FILES)
-    kwargs = agent_env_kwargs(args.agent, parse_kwargs(args.env_kwargs), args.steps)
+    kwargs = play_env_kwargs(parse_kwargs(args.env_kwargs), args.agent, args.steps)
     env = make_env(args.env, {**kwargs, "render_mode": "rgb_array"}, args.steps)
     try:
         agent = load_agent(args.agent, env, seed=args.seed)

@@ -51,3 +51,28 @@ def model_env_options(path: str, steps: int | None = None) -> dict[str, Any]:
     elif not opts.get("time_feature"):
         opts.pop("time_horizon", None)
     return opts
+
+
+# Keys that belong to one episode length: a protocol of another length drops them from the
+# training's kwargs and takes the model's (time_horizon = the protocol's steps).
+EPISODE_KEYS = ("max_episode_steps", "time_horizon")
+
+
+def play_env_kwargs(env_kwargs: dict[str, Any], model: str | None = None, steps: int | None = None,
+                    base: dict[str, Any] | None = None, drop: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The one merge of env options for playing or building an env: ``base`` (a zoo section's
+    ``env_kwargs``), then the user's ``env_kwargs`` over it (without the keys ``drop``), then,
+    for a saved model, the options it was trained with (:func:`model_env_options`) wherever
+    the user said nothing.
+
+    :param env_kwargs: the user's options (``--env-kwargs``, a study's settings)
+    :param model: a saved model's path, or None
+    :param steps: the episode length it plays (the time feature counts down over it)
+    :param base: options under the user's, e.g. the shipped config section's
+    :param drop: keys of ``env_kwargs`` to leave out (e.g. :data:`EPISODE_KEYS` for a protocol)
+    """
+    out = {**(base or {}), **{k: v for k, v in env_kwargs.items() if k not in drop}}
+    if model is not None and model.endswith(".zip") and os.path.exists(model):
+        for key, value in model_env_options(model, steps).items():
+            out.setdefault(key, value)
+    return out

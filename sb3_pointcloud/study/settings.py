@@ -64,12 +64,13 @@ def check_study_config(config: dict) -> None:
     import search_coverage_envs  # noqa: F401  (registers the ids)
 
     from ..algorithms import ALGORITHMS
+    from ..model_files import play_env_kwargs
     from ..zoo import config_kwargs, config_section
 
     if config["algo"] not in ALGORITHMS:
         raise ValueError(f"--algo must be one of {sorted(ALGORITHMS)}, got {config['algo']!r}")
     section = config_section(config["algo"], config["env"])
-    env_kwargs = {**(section.get("env_kwargs") or {}), **config["env_kwargs"]}
+    env_kwargs = play_env_kwargs(config["env_kwargs"], base=section.get("env_kwargs"))
     try:
         env = gym.make(config["env"], **env_kwargs)
     except Exception as err:  # noqa: BLE001 - any failure to build is the user's setting

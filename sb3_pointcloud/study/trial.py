@@ -96,7 +96,7 @@ def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False
     """Train and evaluate one grid point; returns its results (also written to its folder)."""
     from ..evaluation import load_agent, run_agent, summarize
     from ..experiment import TrainConfig, make_env, train
-    from ..model_files import model_env_options
+    from ..model_files import EPISODE_KEYS, play_env_kwargs
 
     run_dir = os.path.join(study_dir, "runs", grid_key(params))
     log_root = os.path.join(run_dir, "logs")
@@ -114,8 +114,7 @@ def run_trial(config: dict, params: dict, study_dir: str, progress: bool = False
     train_s, train_cpu_s = time.time() - t0, time.process_time() - cpu0
     model_path = _final_model(log_root, config["env"])
     # The training env's options (sensor, scene), the protocol's length, the model's memory options.
-    env_kwargs = {k: v for k, v in config["env_kwargs"].items() if k not in ("max_episode_steps", "time_horizon")}
-    env_kwargs.update(model_env_options(model_path, config["protocol_steps"]))
+    env_kwargs = play_env_kwargs(config["env_kwargs"], model_path, config["protocol_steps"], drop=EPISODE_KEYS)
     env = make_env(config["env"], env_kwargs, config["protocol_steps"])
     agent = load_agent(model_path, env, seed=0)
     run = run_agent(agent, env, config["protocol_episodes"], config["protocol_steps"], seed=0)

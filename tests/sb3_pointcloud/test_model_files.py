@@ -94,3 +94,21 @@ def test_a_missing_or_foreign_file_is_a_clear_error(tmp_path, content, match):
         path.write_bytes(content)
     with pytest.raises(ValueError, match=match):
         model_env_options(str(path))
+
+
+def test_one_merge_of_env_options_for_every_caller(tmp_path):
+    """The shipped section's options, the user's over them, the model's where the user says nothing."""
+    import shutil
+
+    from sb3_pointcloud.model_files import EPISODE_KEYS, model_env_options, play_env_kwargs
+
+    model = os.path.join(os.path.dirname(__file__), "..", "..", "pretrained", "rainbow", "SearchCoverage-v0_1",
+                         "SearchCoverage-v0.zip")
+    shutil.copy(model, tmp_path / "m.zip")
+    recorded = model_env_options(str(tmp_path / "m.zip"), 100)
+    assert play_env_kwargs({"trail": False}, str(tmp_path / "m.zip"), 100)["trail"] is False  # the user's word wins
+    merged = play_env_kwargs({"max_episode_steps": 65, "time_horizon": 65, "sensor_resolution": (80, 48)},
+                             str(tmp_path / "m.zip"), 100, base={"n_targets": 3, "sensor_resolution": (8, 6)},
+                             drop=EPISODE_KEYS)
+    assert merged == {"n_targets": 3, "sensor_resolution": (80, 48), **recorded} and merged["time_horizon"] == 100
+    assert play_env_kwargs({"a": 1}, "no/such.zip") == {"a": 1}  # not a model file: nothing added
