@@ -60,6 +60,29 @@ class ResumableCheckpoint(BaseCallback):
 
     def _init_callback(self) -> None:
         self._due = False
+        if self.save_path is None:
+            self._remove_stale_siblings()
+
+    STALE_AGE_S = 900  # a save in progress (another run writing its pair) is never this old
+
+    def _remove_stale_siblings(self) -> None:
+        """A kill during a save leaves ``checkpoint-*.tmp`` behind, and a resumed zoo run trains in a
+        new run folder (``<env>_2``): remove the stale ones in every run folder of this log root."""
+        try:
+            folder = os.path.abspath(self._folder())
+        except Exception:  # noqa: BLE001 - no run folder to tell: nothing to clean
+            return
+        run = os.path.dirname(folder)
+        stem = os.path.basename(run).rsplit("_", 1)[0]
+        pattern = os.path.join(glob.escape(os.path.dirname(run)), glob.escape(stem) + "_*",
+                               glob.escape(os.path.basename(folder)) + "-*.tmp")
+        now = time.time()
+        for stale in glob.glob(pattern):
+            try:
+                if now - os.path.getmtime(stale) > self.STALE_AGE_S:
+                    shutil.rmtree(stale, ignore_errors=True)
+            except OSError:
+                continue
 
     def _on_step(self) -> bool:
         if self.n_calls % max(self.save_freq // self.training_env.num_envs, 1) == 0:
@@ -126,7 +149,7 @@ class MaskedEvalCallback(MaskableEvalCallback):
     Each evaluation also records the training process's CPU time so far (user + system, all
     threads: ``time.process_time``) as ``time/cpu_seconds``, and, with a ``log_path``, in
     ``evaluations_cpu.json`` beside ``evaluations.npz``: the curve of score against CPU time.
-    A model with ``on_evaluation(mean_reward)`` (Rainbow: the margin's fade) is told each score.
+    Both files are written whole or not at all (a temporary file, then a rename).
 
     :param use_masking: evaluate with the env's action masks (the deployed policy)
     :param args: SB3's EvalCallback arguments
@@ -138,11 +161,17 @@ class MaskedEvalCallback(MaskableEvalCallback):
 
         self.use_masking = isinstance(self.model, MaskedMixin) and is_masking_supported(self.eval_env)
         evaluated = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
-        go_on = super()._on_step()
+        real = self.log_path
+        if evaluated and real is not None:  # SB3 writes evaluations.npz in place: write a temp file, rename it
+            self.log_path = f"{real}.tmp"
+        try:
+            go_on = super()._on_step()
+        finally:
+            self.log_path = real
+        if evaluated and real is not None and os.path.exists(f"{real}.tmp.npz"):
+            os.replace(f"{real}.tmp.npz", f"{real}.npz")
         if evaluated:
             self._record_cpu()
-            if hasattr(self.model, "on_evaluation"):  # Rainbow's margin fade
-                self.model.on_evaluation(float(self.last_mean_reward))
         return go_on
 
     def _record_cpu(self) -> None:

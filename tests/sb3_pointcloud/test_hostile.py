@@ -340,3 +340,41 @@ def test_the_planner_refuses_what_it_cannot_plan(tmp_path):
     env = SearchCoverageEnv(sensor_resolution=(80, 48))
     with pytest.raises(ValueError, match="a planner needs a model of ours with Q-values, got object"):
         SeenPlanner(object(), env)
+
+
+def test_stale_checkpoint_temps_of_earlier_runs_are_removed_and_fresh_ones_kept(tmp_path):
+    """A kill during a save left checkpoint-*.tmp in the run's folder; the resumed run trains in the
+    next run folder and now cleans its siblings too (only temps no save can still be writing)."""
+    from sb3_pointcloud.callbacks import ResumableCheckpoint
+
+    old_run, new_run = tmp_path / "rainbow" / "SearchCoverage-v0_1", tmp_path / "rainbow" / "SearchCoverage-v0_2"
+    stale = old_run / "checkpoint-10000-1.tmp"
+    fresh = old_run / "checkpoint-20000-2.tmp"
+    for d in (stale, fresh, new_run):
+        d.mkdir(parents=True)
+    os.utime(stale, (1, 1))  # long ago
+    cb = ResumableCheckpoint(save_freq=10)
+    cb._folder = lambda: str(new_run / "checkpoint")
+    cb._remove_stale_siblings()
+    assert not stale.exists() and fresh.exists()
+
+
+def test_evaluations_are_written_whole(tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_pointcloud import CollisionFreeWrapper, Rainbow
+    from sb3_pointcloud.callbacks import MaskedEvalCallback
+    from sb3_pointcloud.presets import TINY_ENV, TINY_EXTRACTOR
+    from search_coverage_envs.search_coverage import SearchCoverageEnv
+
+    def make():
+        return make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**{**TINY_ENV, "max_episode_steps": 10})),
+                            n_envs=1, seed=0)
+
+    model = Rainbow("PointCloudPolicy", make(), buffer_size=200, learning_starts=10, batch_size=8, seed=0,
+                    policy_kwargs={"features_extractor_kwargs": TINY_EXTRACTOR, "net_arch": [8], "n_atoms": 5})
+    cb = MaskedEvalCallback(make(), eval_freq=20, n_eval_episodes=1, log_path=str(tmp_path), verbose=0)
+    model.learn(60, callback=cb)
+    data = np.load(tmp_path / "evaluations.npz")
+    assert list(data["timesteps"]) == [20, 40, 60]
+    assert sorted(os.listdir(tmp_path)) == ["evaluations.npz", "evaluations_cpu.json"]
