@@ -34,12 +34,22 @@ from .masks import is_masking_supported
 
 
 def _run_folder(callback: BaseCallback) -> str:
-    """The run's folder: where the zoo's Monitor writes ``0.monitor.csv``, else the logger's."""
-    try:
-        writer = callback.training_env.get_attr("results_writer")[0]
-        return os.path.dirname(writer.file_handler.name)
-    except (AttributeError, IndexError):
-        return callback.model.logger.get_dir() or "."
+    """The run's folder: the one the zoo names (``callback.run_folder``, set by ``patched_zoo``),
+    else where a Monitor in this process writes ``0.monitor.csv``, else the logger's. The
+    Monitor is read in this process only: a SubprocVecEnv cannot send its open file back."""
+    named = getattr(callback, "run_folder", None)
+    if named:
+        return named
+    venv = callback.training_env
+    while not hasattr(venv, "envs") and hasattr(venv, "venv"):  # VecEnv wrappers
+        venv = venv.venv
+    for env in getattr(venv, "envs", [])[:1]:
+        while env is not None:
+            writer = getattr(env, "results_writer", None)
+            if writer is not None:
+                return os.path.dirname(writer.file_handler.name)
+            env = getattr(env, "env", None)
+    return callback.model.logger.get_dir() or "."
 
 
 class ResumableCheckpoint(BaseCallback):
@@ -54,6 +64,7 @@ class ResumableCheckpoint(BaseCallback):
         if save_freq < 1:
             raise ValueError(f"save_freq must be >= 1, got {save_freq}")
         self.save_freq, self.name, self.save_path = save_freq, name, save_path
+        self.run_folder: str | None = None  # the zoo's run folder, when the zoo runs it
 
     def _folder(self) -> str:
         return self.save_path or os.path.join(_run_folder(self), "checkpoint")
@@ -219,6 +230,7 @@ class WeightAverage(BaseCallback):
         if not decays or any(isinstance(d, bool) or not isinstance(d, (int, float)) or not 0 < d < 1 for d in decays):
             raise ValueError(f"decays must be one or more numbers in (0, 1), got {decays!r}")
         self.decays, self.save_path = [float(d) for d in decays], save_path
+        self.run_folder: str | None = None  # the zoo's run folder, when the zoo runs it
         if deploy is not None and (isinstance(deploy, bool) or deploy not in self.decays):
             raise ValueError(f"deploy must be None or one of decays {self.decays}, got {deploy!r}")
         self.deploy = None if deploy is None else float(deploy)

@@ -177,12 +177,16 @@ def patched_zoo(inference: bool = False, masked: bool = True, plan: str | None =
 
 def _eval_env_gets_config_kwargs(zoo_preprocess):
     """``_preprocess_hyperparams`` after which, with no ``--eval-env-kwargs`` given, the
-    evaluation env uses the same ``env_kwargs`` as the training env (the config's included)."""
+    evaluation env uses the same ``env_kwargs`` as the training env (the config's included), and
+    our callbacks with a ``run_folder`` get the run's folder (the zoo's ``save_path``)."""
 
     def preprocess(self, *args, **kwargs):
         out = zoo_preprocess(self, *args, **kwargs)
         if getattr(self, "_eval_env_kwargs_args", None) is None:
             self.eval_env_kwargs = self.env_kwargs
+        for callback in out[2]:  # our callbacks that write into the run's folder are told it
+            if hasattr(callback, "run_folder") and getattr(self, "save_path", None):
+                callback.run_folder = self.save_path
         return out
 
     return preprocess
