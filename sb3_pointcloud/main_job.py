@@ -25,6 +25,8 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
+from .io import atomic_write
+
 ENV_ID, ALGO = "SearchCoverage-v0", "rainbow"
 EVAL_STEPS = 100
 
@@ -110,9 +112,7 @@ class Seed:
         cpu = run_logged(cmd, os.path.join(self.dir, "train.log"))
         before = self.cpu()
         total = {k: round(before.get(k, 0.0) + v, 1) for k, v in cpu.items()}  # a resumed run adds up
-        with open(self.cpu_file + ".tmp", "w") as fh:
-            json.dump(total, fh)
-        os.replace(self.cpu_file + ".tmp", self.cpu_file)
+        atomic_write(self.cpu_file, lambda fh: json.dump(total, fh))
 
     def cpu(self) -> dict[str, float]:
         try:
@@ -125,9 +125,8 @@ class Seed:
         final = self.final()
         if final is None:
             raise RuntimeError(f"seed {self.seed} has no final model under {self.dir}")
-        os.makedirs(os.path.dirname(self.model), exist_ok=True)
-        shutil.copyfile(final, self.model + ".tmp")
-        os.replace(self.model + ".tmp", self.model)
+        with open(final, "rb") as src:
+            atomic_write(self.model, lambda fh: shutil.copyfileobj(src, fh), binary=True)
         evaluate([self.model], self.eval_dir, episodes, os.path.join(self.dir, "eval.log"))
 
 
@@ -151,9 +150,7 @@ def _check_job(out: str, steps: int, episodes: int) -> None:
             raise ValueError(f"--out {out!r} holds a main job with {have}, not {want}: give another --out "
                              "or remove that folder")
         return
-    os.makedirs(out, exist_ok=True)
-    with open(path, "w") as fh:
-        json.dump(want, fh)
+    atomic_write(path, lambda fh: json.dump(want, fh))
 
 
 def main_job(seeds: list[int], steps: int = 50_000, out: str = "runs/main", episodes: int = 100,

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,13 +36,15 @@ def observed_pose(obs: np.ndarray, layout: ObsLayout, grid_shape: tuple[int, int
     return int(np.floor(x)), int(np.floor(y)), heading
 
 
-def observed_cells(obs: np.ndarray, layout: ObsLayout, grid_shape: tuple[int, int], cls: int) -> np.ndarray:
-    """The distinct cells (n, 2) that the observation's points of class ``cls`` fall in."""
-    xyz, ids = layout.world_points(obs, grid_shape)
-    pts = xyz[ids == cls, :2]
-    if len(pts) == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    return np.unique(np.floor(pts).astype(np.int64), axis=0)
+def observed_cells(obs: np.ndarray, layout: ObsLayout, grid_shape: tuple[int, int],
+                   *classes: int) -> tuple[np.ndarray, ...]:
+    """For each of ``classes``, the distinct cells (n, 2) that the observation's points of it fall in."""
+    xyz, ids = layout.world_points(obs, grid_shape)  # once for every class
+    out = []
+    for cls in classes:
+        pts = xyz[ids == cls, :2]
+        out.append(np.unique(np.floor(pts).astype(np.int64), axis=0) if len(pts) else np.zeros((0, 2), np.int64))
+    return tuple(out)
 
 
 class SeenMap:
@@ -80,8 +81,8 @@ class SeenMap:
         if not self.poses or pose != self.poses[-1]:
             self.poses.append(pose)
         # Objects once seen stay seen: the observation keeps at most max_points of the map.
-        self.targets = _union(self.targets, observed_cells(obs, self.layout, self.grid_shape, TARGET))
-        self.obstacles = _union(self.obstacles, observed_cells(obs, self.layout, self.grid_shape, OBSTACLE))
+        targets, obstacles = observed_cells(obs, self.layout, self.grid_shape, TARGET, OBSTACLE)
+        self.targets, self.obstacles = _union(self.targets, targets), _union(self.obstacles, obstacles)
         key = (self.poses[0], self.targets.tobytes(), self.obstacles.tobytes())
         if key != self._built:
             self.twin.reset(options={"targets": self.targets, "obstacles": self.obstacles, "pose": self.poses[0]})
@@ -114,14 +115,12 @@ def two_step_gains(seen: SeenMap, mask: np.ndarray) -> np.ndarray:
     revisit a pose are skipped, as in ``Lookahead``); -inf where illegal."""
     out = np.full(len(mask), -np.inf)
     start = seen.pose
-    for a, b in itertools.product(range(len(mask)), repeat=2):
-        if not mask[a]:
-            continue
-        first = next_pose(start, a)
-        if next_pose(first, b) in (start, first):
-            out[a] = max(out[a], seen.peek_path([a]))
-            continue
-        out[a] = max(out[a], seen.peek_path([a, b]))
+    for a in np.flatnonzero(mask):
+        first = next_pose(start, int(a))
+        out[a] = seen.peek_path([int(a)])  # a second move that revisits a pose adds nothing
+        for b in range(len(mask)):
+            if next_pose(first, b) not in (start, first):
+                out[a] = max(out[a], seen.peek_path([int(a), b]))
     return out
 
 

@@ -81,7 +81,7 @@ class MaskedMixin:
         except AttributeError:
             raise TypeError(f"{type(self).__name__} needs an env with action_masks() (sb3-contrib's convention): wrap it "
                             "in sb3_pointcloud.CollisionFreeWrapper or sb3_contrib's ActionMasker") from None
-        return validate_masks(raw, int(self.action_space.n), self.env.num_envs)  # (n_envs, A)
+        return raw  # (n_envs, A) bool, checked by env_masks as the env returned it
 
     def _q_numpy(self, observation) -> np.ndarray:
         """Q-values (B, A) of a batch of observations, as float32 numpy, for acting."""

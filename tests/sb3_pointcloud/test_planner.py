@@ -26,8 +26,8 @@ def test_the_pose_and_the_cells_are_read_from_the_observation():
             obs, *_ = env.step(a)
         assert observed_pose(obs, lay, env.grid_shape) == env.pose
     layout = env.layout
-    seen_t = {tuple(c) for c in observed_cells(obs, lay, env.grid_shape, TARGET)}
-    seen_o = {tuple(c) for c in observed_cells(obs, lay, env.grid_shape, OBSTACLE)}
+    cells_t, cells_o = observed_cells(obs, lay, env.grid_shape, TARGET, OBSTACLE)
+    seen_t, seen_o = {tuple(c) for c in cells_t}, {tuple(c) for c in cells_o}
     assert seen_t <= {tuple(c) for c in layout.targets} and seen_o <= {tuple(c) for c in layout.obstacles}
 
 
@@ -43,7 +43,7 @@ def test_an_unseen_object_changes_no_prediction():
     lay = ObsLayout.of_space(worlds[0][0].observation_space)
     predictions = []
     for env, obs in worlds:
-        assert tuple(hidden) not in {tuple(c) for c in observed_cells(obs, lay, env.grid_shape, TARGET)}
+        assert tuple(hidden) not in {tuple(c) for c in observed_cells(obs, lay, env.grid_shape, TARGET)[0]}
         seen = SeenMap(env)
         seen.update(obs)
         mask = env.action_masks()
