@@ -47,7 +47,10 @@ class NeighbourCache:
 
     @contextmanager
     def active(self):
-        previous, self._store = self._store, {}
+        """Keep what is computed until the outermost ``active()`` ends (a nested one shares it)."""
+        previous = self._store
+        if previous is None:
+            self._store = {}
         try:
             yield self
         finally:
@@ -88,11 +91,18 @@ class EmbeddingBlock(nn.Module):
     def forward(self, xyz, feats, mask, fps_ordered: bool, cache: NeighbourCache | None = None, cache_key=None):
         """(B, N, 3), (B, N, C), (B, N) -> (B, S, 3), (B, S, C_out), (B, S)"""
         cached = cache.get(cache_key) if cache is not None else None
-        if cached is not None:
-            c_idx, c_mask, nb, keep_idx = cached
-            if self.mode == "S":
-                xyz, feats, mask = gather(xyz, keep_idx), gather(feats, keep_idx), c_mask
-            return self._group(xyz, feats, c_idx, c_mask, nb)
+        if cached is None:
+            cached = self.groups(xyz, mask, fps_ordered)
+            if cache is not None:
+                cache.put(cache_key, cached)
+        c_idx, c_mask, nb, keep_idx = cached
+        if self.mode == "S":
+            xyz, feats, mask = gather(xyz, keep_idx), gather(feats, keep_idx), c_mask
+        return self._group(xyz, feats, c_idx, c_mask, nb)
+
+    def groups(self, xyz, mask, fps_ordered: bool):
+        """(B, N, 3), (B, N) -> the centroids (B, S), their mask (B, S), the neighbours (B, S, K)
+        and the rows kept (B, S): all that the block's grouping takes from the geometry."""
         n = xyz.shape[1]
         s = min(self.n_samples, n)
         if fps_ordered:
@@ -103,12 +113,17 @@ class EmbeddingBlock(nn.Module):
         keep_idx = c_idx
         if self.mode == "S":
             # Segmentation: keep only the s sampled points, every one a centroid.
-            xyz, feats, mask = gather(xyz, c_idx), gather(feats, c_idx), c_mask  # (B, S, .)
+            xyz, mask = gather(xyz, c_idx), c_mask  # (B, S, .)
             c_idx = th.arange(s, device=xyz.device).expand(xyz.shape[0], s)  # (B, S)
         nb = knn(gather(xyz, c_idx), xyz, mask, self.k, c_idx)  # (B, S, K)
-        if cache is not None:
-            cache.put(cache_key, (c_idx, c_mask, nb, keep_idx))
-        return self._group(xyz, feats, c_idx, c_mask, nb)
+        return c_idx, c_mask, nb, keep_idx
+
+    def prefix_groups(self, mask, nb):
+        """The :meth:`groups` of FPS-ordered rows, whose neighbours ``nb`` (B, S', K) were found
+        before (S' >= this batch's S: rows past a cloud's own centroids are masked out)."""
+        s = min(self.n_samples, mask.shape[1])
+        c_idx = th.arange(s, device=mask.device).expand(mask.shape[0], s)
+        return c_idx, mask[:, :s], nb[:, :s], c_idx
 
     def _group(self, xyz, feats, c_idx, c_mask, nb):
         c_xyz = gather(xyz, c_idx)  # (B, S, 3)
@@ -150,7 +165,10 @@ class OffsetAttention(nn.Module):
         q = self.qk(x).view(b, s, self.heads, self.dh).transpose(1, 2)  # (B, H, S, dh)
         v = self.v(x).view(b, s, self.heads, self.dh).transpose(1, 2)  # (B, H, S, dh)
         energy = q @ q.transpose(-1, -2) / self.dh**0.5  # (B, H, S, S) queries x keys
-        energy = energy.masked_fill(~mask[:, None, None, :], th.finfo(energy.dtype).min)
+        # Padding keys get the dtype's lowest value, added as a (B, 1, 1, S) row: the softmax gives
+        # them exactly 0, as a masked_fill would, without a bool pass over (B, H, S, S).
+        far = th.zeros(mask.shape, dtype=energy.dtype, device=energy.device).masked_fill_(~mask, th.finfo(energy.dtype).min)
+        energy = energy + far[:, None, None, :]
         attn = energy.softmax(dim=-1)
         attn = attn * mask[:, None, :, None]  # padding queries do not vote
         attn = attn / (1e-9 + attn.sum(dim=2, keepdim=True))  # L1 over queries, per key
@@ -331,9 +349,9 @@ class PointCloudExtractor(BaseFeaturesExtractor):
             feats = self._features(observations)
         return feats.float()
 
-    def _features(self, obs: th.Tensor) -> th.Tensor:
-        if not self.point_net:
-            return self._grid_features(obs)
+    @staticmethod
+    def _trim(obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, tuple]:
+        """The rows up to the fullest cloud of the batch, their mask, and the neighbour cache's key."""
         mask = obs[..., -1] > 0.5  # (B, N); validity is the contract's last channel
         # Valid rows come first, so the padding past the fullest cloud of the batch can go:
         # the same result, and early in an episode far less work.
@@ -341,7 +359,48 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         obs, mask = obs[:, :n_eff], mask[:, :n_eff].clone()
         mask[:, 0] = True  # the agent row is always there
         # Same tensor, same neighbourhoods: the key for the neighbour cache.
-        key = (obs.data_ptr(), tuple(obs.shape), obs.stride(), obs._version, self.fps_ordered)
+        return obs, mask, (obs.data_ptr(), tuple(obs.shape), obs.stride(), obs._version)
+
+    def _block_key(self, key: tuple, upto: int) -> tuple:
+        """The cache key of block ``upto``: the tensor's, and the settings of the blocks so far."""
+        return (*key, self.fps_ordered, *((b.mode, b.n_samples, b.k) for b in self.blocks[: upto + 1]))
+
+    def _geometry(self, obs: th.Tensor) -> th.Tensor:
+        return _to_agent_frame(obs)[1] if self.egocentric else obs[..., XYZ]
+
+    @property
+    def caches_first_groups(self) -> bool:
+        """Whether the first block's neighbours can be found once per observation and given back
+        (:meth:`first_neighbours`, :meth:`give_first_neighbours`): FPS-ordered rows only."""
+        return self.point_net and self.fps_ordered
+
+    def first_neighbours(self, obs: th.Tensor) -> th.Tensor:
+        """(B, N, C) -> (B, S, K) long: the first block's neighbour rows, as a forward finds them.
+
+        Rows past a cloud's own centroids (fewer than S points) hold the centroid's own row. A
+        replay buffer keeps them per observation, so that updates skip the kNN.
+        """
+        if not self.caches_first_groups:
+            raise ValueError("first_neighbours needs the point network and FPS-ordered rows (fps_ordered=True)")
+        obs, mask, _ = self._trim(obs)
+        block = self.blocks[0]
+        _, _, nb, _ = block.groups(self._geometry(obs), mask, True)
+        s = nb.shape[1]
+        if s < block.n_samples:
+            own = th.arange(s, block.n_samples, device=nb.device)[None, :, None].expand(nb.shape[0], -1, block.k)
+            nb = th.cat([nb, own], dim=1)
+        return nb
+
+    def give_first_neighbours(self, obs: th.Tensor, nb: th.Tensor) -> None:
+        """Put the first block's neighbours ``nb`` (B, S, K) of ``obs`` (from :meth:`first_neighbours`)
+        into the active neighbour cache, for the forwards on this same tensor."""
+        obs, mask, key = self._trim(obs)
+        self.neighbour_cache.put(self._block_key(key, 0), self.blocks[0].prefix_groups(mask, nb.long()))
+
+    def _features(self, obs: th.Tensor) -> th.Tensor:
+        if not self.point_net:
+            return self._grid_features(obs)
+        obs, mask, key = self._trim(obs)
         xyz = obs[..., XYZ]  # (B, N, 3)
         grid = None
         if self.egocentric or self.raster is not None:
@@ -351,9 +410,8 @@ class PointCloudExtractor(BaseFeaturesExtractor):
             if self.egocentric:
                 obs, xyz = ego_obs, ego
         x = self.embed(obs) * mask[..., None]  # (B, N, C)
-        for block in self.blocks:
-            key = (*key, block.mode, block.n_samples, block.k)  # the blocks so far decide the groups
-            xyz, x, mask = block(xyz, x, mask, self.fps_ordered, self.neighbour_cache, key)
+        for i, block in enumerate(self.blocks):
+            xyz, x, mask = block(xyz, x, mask, self.fps_ordered, self.neighbour_cache, self._block_key(key, i))
         x = self.to_attn(x) * mask[..., None]  # (B, S, D)
         for layer in self.attn:
             x = layer(x, mask)

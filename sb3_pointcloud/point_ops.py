@@ -47,6 +47,24 @@ def farthest_point_sample(xyz: th.Tensor, mask: th.Tensor, n_samples: int) -> tu
     return idx, sample_mask
 
 
+_INF_BITS = 0x7F800000  # float32 +inf as int32
+
+
+def squared_distances(query: th.Tensor, xyz: th.Tensor) -> th.Tensor:
+    """(B, S, 3), (B, N, 3) -> (B, S, N) float32: dx² + dy² + dz², each pair on its own.
+
+    Each entry is the same whatever the batch and N, unlike ``cdist``, whose matrix-product
+    form rounds by shape and breaks near-ties (neighbours 1e-8 apart) differently: the
+    neighbours that a replay buffer keeps for one observation are those that a batch finds.
+    """
+    xyz_t = xyz.float().transpose(1, 2).contiguous()  # (B, 3, N): each coordinate a contiguous row
+    query = query.float()
+    d = (query[..., 0, None] - xyz_t[:, None, 0]).square_()
+    d += (query[..., 1, None] - xyz_t[:, None, 1]).square_()
+    d += (query[..., 2, None] - xyz_t[:, None, 2]).square_()
+    return d
+
+
 def knn(query: th.Tensor, xyz: th.Tensor, mask: th.Tensor, k: int, self_idx: th.Tensor) -> th.Tensor:
     """The k nearest valid points of each query.
 
@@ -62,10 +80,18 @@ def knn(query: th.Tensor, xyz: th.Tensor, mask: th.Tensor, k: int, self_idx: th.
     _check(xyz, mask)
     n = xyz.shape[1]
     k_eff = min(k, n)
-    d = th.cdist(query.float(), xyz.float()).square()  # (B, S, N)
-    d = d.masked_fill(~mask[:, None, :], float("inf"))
-    dist, idx = d.topk(k_eff, dim=-1, largest=False)  # (B, S, K)
-    idx = th.where(th.isinf(dist), self_idx[..., None].expand_as(idx), idx)
+    d = squared_distances(query, xyz)  # (B, S, N)
+    # Padding is pushed to +inf by adding a (B, 1, N) row: the same numbers as a masked_fill of
+    # the (B, S, N) distances, which on CPU costs a bool pass over all of them (about 5x slower).
+    d.add_(th.zeros(mask.shape, dtype=d.dtype, device=d.device).masked_fill_(~mask, float("inf"))[:, None, :])
+    # Ties (the sensor's rays land symmetrically: equal distances are common) go to the lower
+    # row, whatever N: the key is the distance's bits (ordered as the floats, all >= 0) then the
+    # row. An int64 topk is also faster than a float32 one here.
+    bits = max(n - 1, 1).bit_length()
+    key = (d.view(th.int32).long() << bits) + th.arange(n, device=d.device)
+    top, idx = key.topk(k_eff, dim=-1, largest=False)  # (B, S, K)
+    far = top >= (_INF_BITS << bits)
+    idx = th.where(far, self_idx[..., None].expand_as(idx), idx)
     if k_eff < k:
         idx = th.cat([idx, self_idx[..., None].expand(-1, -1, k - k_eff)], dim=-1)
     return idx
@@ -132,7 +158,9 @@ class GroupedMaxMLP(th.autograd.Function):
         h, z, peak, out, weight, idx = ctx.saved_tensors
         bs, k, c_in = h.shape
         g_peak = grad_out.masked_fill(out <= 0, 0.0)  # (BS, C_out)
-        at_peak = (z == peak[:, None]).to(z.dtype)  # (BS, K, C_out); one conversion, then in place
+        # 1 where z is the max, else 0: z - peak is 0 exactly there and negative elsewhere. Float
+        # ops only; a bool compare and its conversion cost about 6x more on CPU.
+        at_peak = th.sub(z, peak[:, None]).sign_().add_(1.0)  # (BS, K, C_out)
         share = g_peak / at_peak.sum(dim=1)  # ties split the gradient, as amax does
         g_z = at_peak.mul_(share[:, None])  # (BS, K, C_out)
         g_z2 = g_z.view(bs * k, -1)

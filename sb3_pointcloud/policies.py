@@ -11,6 +11,7 @@ from __future__ import annotations
 from contextlib import nullcontext
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.qrdqn.policies import QRDQNPolicy, QuantileNetwork
@@ -195,6 +196,37 @@ class NeighbourPolicyMixin:
 
     def shared_neighbours(self):
         return self._neighbour_cache.active() if self._neighbour_cache is not None else nullcontext()
+
+    def _point_extractor(self) -> PointCloudExtractor | None:
+        q_net = getattr(self, "q_net", None)
+        if q_net is None:
+            q_net = getattr(self, "quantile_net", None)
+        extractor = getattr(q_net, "features_extractor", None)
+        return extractor if isinstance(extractor, PointCloudExtractor) and extractor.caches_first_groups else None
+
+    def neighbour_fn(self):
+        """``observations (n, N, C) numpy -> (n, S, K) int16``: the first embedding block's
+        neighbours, for a replay buffer to keep with each observation; None when the extractor
+        cannot take them back (no point network, or FPS not a prefix)."""
+        extractor = self._point_extractor()
+        if extractor is None:
+            return None
+
+        def first_neighbours(observations: np.ndarray) -> np.ndarray:
+            obs = th.as_tensor(np.asarray(observations, dtype=np.float32), device=self.device)
+            with th.no_grad():
+                return extractor.first_neighbours(obs).to(th.int16).cpu().numpy()
+
+        return first_neighbours
+
+    def give_neighbours(self, data) -> None:
+        """Put a batch's stored neighbours (``data.neighbours`` / ``next_neighbours``) into the
+        active cache (inside :meth:`shared_neighbours`), so its forwards skip the kNN."""
+        extractor = self._point_extractor()
+        if extractor is None or getattr(data, "neighbours", None) is None:
+            return
+        extractor.give_first_neighbours(data.observations, data.neighbours)
+        extractor.give_first_neighbours(data.next_observations, data.next_neighbours)
 
 
 def _defaults(kwargs: dict, **flags) -> dict:

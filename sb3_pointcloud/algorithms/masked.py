@@ -211,7 +211,11 @@ class WeightedTrainMixin:
         losses, extra_logs = [], {}
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            per_sample, extras = self._losses(data)  # (B,), {name: scalar}
+            with self._shared_neighbours():  # the batch's neighbours: kept by the buffer, or found once
+                give = getattr(self.policy, "give_neighbours", None)
+                if give is not None:
+                    give(data)
+                per_sample, extras = self._losses(data)  # (B,), {name: scalar}
             loss = (data.weights.view(-1) * per_sample).mean()
             losses.append(float(loss.detach()))
             for name, extra in extras.items():
@@ -298,6 +302,13 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
             )
         super()._setup_model()
         self.n_steps = int(self.replay_buffer_kwargs.get("n_steps", 1))
+        self._attach_neighbours()
+
+    def _attach_neighbours(self) -> None:
+        """The buffer keeps each observation's neighbours, found by the policy (a point-cloud one)."""
+        fn = getattr(self.policy, "neighbour_fn", None)
+        if isinstance(self.replay_buffer, PointCloudReplayBuffer) and fn is not None:
+            self.replay_buffer.set_neighbour_fn(fn())
 
     def _shared_neighbours(self):
         """The policy's neighbour cache for the target computation (a no-op for SB3's own policies)."""
@@ -338,6 +349,7 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
         if problems:
             self.replay_buffer = previous
             raise ValueError(f"replay buffer {str(path)!r} does not fit this model: {'; '.join(problems)}")
+        self._attach_neighbours()
 
     def save(self, path, exclude=None, include=None) -> None:
         """SB3's ``save``, written whole or not at all when ``path`` is a file path: into a

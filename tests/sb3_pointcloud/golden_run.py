@@ -31,7 +31,9 @@ from sb3_pointcloud.zoo import config_kwargs
 STEPS, LEARNING_STARTS, SEED = 240, 80, 3
 
 
-def record(steps: int = STEPS, plain_td: bool = False, raster: bool = True) -> dict:
+def record(steps: int = STEPS, plain_td: bool = False, raster: bool = True, kept_neighbours: bool = True) -> dict:
+    """The run; ``kept_neighbours=False`` has every update find its batch's neighbours itself
+    instead of reading those the replay buffer kept (the same numbers, by the test)."""
     threads = th.get_num_threads()
     th.set_num_threads(1)  # the float order of a reduction depends on the thread count
     try:
@@ -48,6 +50,8 @@ def record(steps: int = STEPS, plain_td: bool = False, raster: bool = True) -> d
             kw["aux_gain_coef"] = 0.0
             kw["replay_buffer_kwargs"].pop("handle_timeout_termination", None)
         model = Rainbow(conf["policy"], env, **kw)
+        if not kept_neighbours:
+            model.replay_buffer.set_neighbour_fn(None)
         losses, actions = [], []
         losses_of = model._losses
 

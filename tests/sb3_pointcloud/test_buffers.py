@@ -218,3 +218,71 @@ def test_codec_round_trip_on_every_layout(layout, rng):
     back = codec.decode(codec.encode(obs[None]))[0]
     np.testing.assert_allclose(back, obs, atol=1.0 / 32767)
     np.testing.assert_array_equal(back[:, layout.onehot], obs[:, layout.onehot])
+
+
+# ----------------------------------------------------------------------------- kept neighbours
+def _point_model(**kw):
+    from sb3_pointcloud import Rainbow
+    from sb3_pointcloud.presets import TINY_EXTRACTOR, tiny_vec_env
+
+    return Rainbow("PointCloudPolicy", tiny_vec_env(), buffer_size=500, learning_starts=50, seed=0,
+                   policy_kwargs={"features_extractor_kwargs": TINY_EXTRACTOR}, **kw)
+
+
+def test_the_buffer_keeps_the_neighbours_that_a_batch_finds():
+    """Each stored observation's first-block neighbours, found when it was added one at a time,
+    are those that a forward finds for it inside any sampled batch (an independent recount:
+    the block's own kNN on the batch)."""
+    model = _point_model()
+    model.learn(120)
+    data = model.replay_buffer.sample(16)
+    assert data.neighbours is not None and data.next_neighbours is not None
+    ex = model.q_net.features_extractor
+    for obs, kept in ((data.observations, data.neighbours), (data.next_observations, data.next_neighbours)):
+        trimmed, mask, _ = ex._trim(obs)
+        c_idx, c_mask, nb, _ = ex.blocks[0].groups(ex._geometry(trimmed), mask, True)
+        s = nb.shape[1]
+        valid = c_mask[..., None].expand_as(nb)
+        assert th.equal(kept[:, :s][valid], nb[valid])
+
+
+def test_kept_neighbours_leave_the_forward_unchanged():
+    model = _point_model()
+    model.learn(120)
+    model.policy.set_training_mode(False)
+    data = model.replay_buffer.sample(16)
+    with th.no_grad():
+        found = model.q_net(data.observations)
+        with model.policy.shared_neighbours():
+            model.policy.give_neighbours(data)
+            kept = model.q_net(data.observations)
+    assert th.equal(found, kept)
+
+
+def test_a_pickled_buffer_drops_the_policy_and_keeps_the_neighbours(tmp_path):
+    model = _point_model()
+    model.learn(80)
+    model.save_replay_buffer(tmp_path / "rb.pkl")
+    model.load_replay_buffer(tmp_path / "rb.pkl")
+    buf = model.replay_buffer
+    assert buf.neighbour_fn is not None  # the model gave it back
+    assert buf.neighbours_known[: buf.pos].all()
+    state = buf.__getstate__()
+    assert state["neighbour_fn"] is None and state["_last_next"] is None
+
+
+def test_a_buffer_from_before_the_neighbours_loads_and_samples_without_them():
+    model = _point_model()
+    model.learn(80)
+    buf = model.replay_buffer
+    old = {k: v for k, v in buf.__dict__.items()
+           if k not in ("neighbour_fn", "obs_neighbours", "next_neighbours", "neighbours_known", "_last_next")}
+    fresh = type(buf).__new__(type(buf))
+    fresh.__setstate__(old)
+    assert fresh.sample(8).neighbours is None
+
+
+def test_a_bad_neighbour_fn_is_refused():
+    model = _point_model()
+    with pytest.raises(TypeError, match="neighbour_fn must be callable"):
+        model.replay_buffer.set_neighbour_fn(3)

@@ -8,7 +8,10 @@ default became the gain head with peek labels and time-limit terminals (issue 23
 raster branch off (``raster=False``) the code must still reproduce it. ``data/golden_default.json``
 was recorded when the default added the raster branch (``raster_size=27``, issue 23: better on
 layouts 1000-1029 over 5 seeds, docs/results.md), so that a later change that claims to change
-nothing is checked against today's default too. Same seed,
+nothing is checked against today's default too. All three were re-recorded at the commit of
+issue 46 that gave kNN ties to the lower row (before, the rounding of ``cdist``, which depends
+on the batch's shape, and ``topk``'s order decided them: on the sensor's symmetric rays equal
+distances are common), so that a replay buffer can keep each observation's neighbours. Same seed,
 one thread: the same actions, and the same loss at every update within float tolerance (the
 fused block adds the bias after the max, which rounds differently in the last bit).
 """
@@ -41,3 +44,11 @@ def test_the_records_differ():
                                  for n in ("plain_td", "peek_term", "default"))
     assert not np.allclose(plain, peek_term, rtol=1e-3)
     assert not np.allclose(peek_term, default, rtol=1e-3)
+
+
+def test_kept_neighbours_change_nothing():
+    """Updates that read the neighbours the replay buffer kept when it stored each observation
+    compute what updates that find them anew compute: the same actions and losses, bit for bit."""
+    kept, found = record(120), record(120, kept_neighbours=False)
+    assert kept["actions"] == found["actions"]
+    assert kept["losses"] == found["losses"]
