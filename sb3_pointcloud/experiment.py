@@ -110,7 +110,8 @@ class TrainConfig:
     :param env_kwargs: the env's arguments (``--env-kwargs``); None for the config's
     :param eval_freq: env steps between masked evaluations (the zoo's ``--eval-freq``)
     :param eval_episodes: episodes per evaluation
-    :param num_threads: torch threads; -1 leaves torch's default
+    :param num_threads: torch threads, set for the whole process (1, measured best for the CPU
+        preset; -1 leaves torch's default)
     :param progress: the zoo's progress bar
     :param zoo: any other rl_zoo3 train option, by its argparse name (``save_freq``, ``vec_env``, ...)
     """
@@ -128,7 +129,7 @@ class TrainConfig:
     env_kwargs: dict | None = None
     eval_freq: int = 25_000
     eval_episodes: int = 5
-    num_threads: int = -1
+    num_threads: int = 1
     progress: bool = False
     zoo: dict = field(default_factory=dict)
 

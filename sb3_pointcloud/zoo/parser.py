@@ -46,6 +46,11 @@ def train_parser(prog: str = "sb3-pointcloud train") -> argparse.ArgumentParser:
                         help="a section <preset>-<env id> of our shipped config (e.g. paper, plain-td)")
     parser.add_argument("--arch", default=None, help="the extractor's arch string, e.g. Cs256s128h8")
     # n_timesteps None: the config's budget (the zoo's -1; an explicit value is checked, >= 1);
-    # --algo defaults to ours.
-    parser.set_defaults(n_timesteps=None, algo="rainbow")
+    # --algo defaults to ours; one torch thread (the zoo's -1, torch's default, is still there to
+    # ask for): on the CPU preset's small tensors a second thread costs more CPU than it saves
+    # wall time (docs/results.md, "Where a seed's CPU goes").
+    parser.set_defaults(n_timesteps=None, algo="rainbow", num_threads=1)
+    for action in parser._actions:
+        if action.dest == "num_threads":
+            action.help = "torch threads (default 1; -1: torch's default, one per core)"
     return parser

@@ -217,6 +217,15 @@ def test_a_train_config_from_argv_reads_every_form_once():
     assert config.hyperparams == {"gamma": 0.9} and config.zoo == {"save_freq": 7}
 
 
+def test_train_runs_one_torch_thread_unless_asked():
+    """The command picks its threads (one: docs/results.md), the zoo's -1 still gives torch's."""
+    from sb3_pointcloud.experiment import TrainConfig
+
+    assert TrainConfig.from_argv(["--env", "SearchCoverage-v0"]).num_threads == 1
+    assert TrainConfig().num_threads == 1
+    assert TrainConfig.from_argv(["--env", "SearchCoverage-v0", "--num-threads", "-1"]).num_threads == -1
+
+
 # ----------------------------------------------------------------------------- report and main job
 def _write_eval(folder, agents, episodes=2, steps=3):
     os.makedirs(folder, exist_ok=True)
