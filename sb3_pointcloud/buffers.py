@@ -48,8 +48,8 @@ class Samples:
     :param gains: (B, A) the one-step reward of each action at ``observations``, NaN where no
         label is known (only with the buffer's ``gain_labels``)
     :param neighbours, next_neighbours: (B, S, K) the first embedding block's neighbour rows of
-        ``observations`` / ``next_observations``, found when they were stored (only with the
-        buffer's ``neighbour_fn``, and when every sample of the batch has them)
+        ``observations`` / ``next_observations``, kept by the buffer (only with its
+        ``neighbour_fn``, and with no side-store sample in the batch)
     """
 
     observations: th.Tensor
@@ -416,16 +416,16 @@ class PointCloudReplayBuffer(ReplayBuffer):
         # "peek" labels: (T, n_envs, A), NaN until staged; the next add() takes the staged row.
         self.gains = np.full((*lead, self.n_actions), np.nan, dtype=np.float32) if gain_labels == "peek" else None
         self._staged_gains: np.ndarray | None = None
-        # The first block's neighbours of each stored observation (set_neighbour_fn): found once
-        # when it is added, instead of in each of the ~8 updates that sample it.
+        # The first block's neighbours of each stored observation (set_neighbour_fn): found the
+        # first time it is sampled, in one batch, and kept for the ~8 more updates that sample it.
         self.neighbour_fn = None
-        self.obs_neighbours = self.next_neighbours = self.neighbours_known = None
-        self._last_next = None  # the last added next observations and their neighbours
+        self.obs_neighbours = self.next_neighbours = self.obs_known = self.next_known = None
 
     def set_neighbour_fn(self, fn) -> None:
-        """``fn(observations (n, N, C) float32) -> (n, S, K) int`` or None: each added observation's
-        neighbour rows (the policy's ``first_neighbours``), kept with it and sampled as
-        ``Samples.neighbours`` / ``next_neighbours``. Not pickled: a loaded buffer gets it again."""
+        """``fn(observations (n, N, C) float32) -> (n, S, K) int`` or None: the neighbour rows of
+        observations (the policy's ``first_neighbours``), found for each stored observation when
+        it is first sampled, kept with it, and sampled as ``Samples.neighbours`` /
+        ``next_neighbours``. Not pickled: a loaded buffer gets it again from its model."""
         if fn is not None and not callable(fn):
             raise TypeError(f"neighbour_fn must be callable or None, got {type(fn).__name__}")
         self.neighbour_fn = fn
@@ -433,39 +433,32 @@ class PointCloudReplayBuffer(ReplayBuffer):
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         state["neighbour_fn"] = None  # a closure over the policy: the model sets it again
-        state["_last_next"] = None
         return state
 
     def __setstate__(self, state: dict) -> None:
         # A buffer pickled before the neighbours were kept has none of them.
-        state = {"neighbour_fn": None, "obs_neighbours": None, "next_neighbours": None, "neighbours_known": None,
-                 "_last_next": None, **state}
+        state = {"neighbour_fn": None, "obs_neighbours": None, "next_neighbours": None, "obs_known": None,
+                 "next_known": None, **state}
         self.__dict__.update(state)
 
-    def _store_neighbours(self, pos: int) -> None:
-        if self.neighbour_fn is None:
-            if self.neighbours_known is not None:
-                self.neighbours_known[pos] = False
-            return
-        obs, next_obs = self.observations.take(pos), self.next_observations.take(pos)  # decoded, as sampled
-        # A step's observation is the last step's next one (but after a reset): found once.
-        last = self._last_next
-        if last is not None and last[0].shape == obs.shape and np.array_equal(last[0], obs):
-            nb_obs = last[1]
-        else:
-            nb_obs = np.asarray(self.neighbour_fn(obs))
-        nb_next = np.asarray(self.neighbour_fn(next_obs))
-        self._last_next = (next_obs, nb_next)
-        if self.obs_neighbours is None or self.obs_neighbours.shape[2:] != nb_obs.shape[1:]:
-            if nb_obs.ndim != 3 or nb_obs.shape[0] != self.n_envs or nb_obs.max(initial=0) > np.iinfo(np.int16).max:
-                raise ValueError(f"neighbour_fn must return (n_envs={self.n_envs}, S, K) rows below 32768, "
-                                 f"got shape {nb_obs.shape}")
-            lead = (self.buffer_size, self.n_envs)
-            self.obs_neighbours = np.zeros((*lead, *nb_obs.shape[1:]), dtype=np.int16)
-            self.next_neighbours = np.zeros_like(self.obs_neighbours)
-            self.neighbours_known = np.zeros(lead, dtype=bool)
-        self.obs_neighbours[pos], self.next_neighbours[pos] = nb_obs, nb_next
-        self.neighbours_known[pos] = True
+    def _neighbours(self, which: str, rows: np.ndarray, envs: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """The kept neighbours of ``obs`` (the decoded rows at (rows, envs) of ``which``), those not
+        yet known found now, in one call."""
+        store, known = getattr(self, f"{which}_neighbours"), getattr(self, f"{which}_known")
+        missing = np.flatnonzero(~known[rows, envs]) if known is not None else np.arange(len(rows))
+        if len(missing):
+            found = np.asarray(self.neighbour_fn(obs[missing]))
+            if found.ndim != 3 or found.shape[0] != len(missing) or found.max(initial=0) > np.iinfo(np.int16).max:
+                raise ValueError(f"neighbour_fn must return ({len(missing)}, S, K) rows below 32768, "
+                                 f"got shape {found.shape}")
+            if store is None or store.shape[2:] != found.shape[1:]:
+                lead = (self.buffer_size, self.n_envs)
+                store, known = np.zeros((*lead, *found.shape[1:]), dtype=np.int16), np.zeros(lead, dtype=bool)
+                setattr(self, f"{which}_neighbours", store)
+                setattr(self, f"{which}_known", known)
+            store[rows[missing], envs[missing]] = found
+            known[rows[missing], envs[missing]] = True
+        return store[rows, envs]
 
     @property
     def beta(self) -> float | None:
@@ -474,7 +467,8 @@ class PointCloudReplayBuffer(ReplayBuffer):
     def nbytes_per_transition(self) -> float:
         """Bytes of storage per stored transition (main ring), obs, next_obs and mask included."""
         arrays = [self.actions, self.rewards, self.dones, self.timeouts, self.next_masks]
-        arrays += [a for a in (self.obs_neighbours, self.next_neighbours, self.neighbours_known) if a is not None]
+        arrays += [a for a in (self.obs_neighbours, self.next_neighbours, self.obs_known, self.next_known)
+                   if a is not None]
         total = sum(a.nbytes for a in arrays) + self.observations.nbytes + self.next_observations.nbytes
         return total / (self.buffer_size * self.n_envs)
 
@@ -498,7 +492,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
             staged = self._staged_gains
             self.gains[self.pos] = np.nan if staged is None else staged
             self._staged_gains = None
-        self._store_neighbours(self.pos)
+        for known in (self.obs_known, self.next_known):
+            if known is not None:
+                known[self.pos] = False  # new observations: their neighbours are found when sampled
         if self.per is not None:
             self.per.add(self.pos * self.n_envs + np.arange(self.n_envs))
         self.pos += 1
@@ -523,9 +519,9 @@ class PointCloudReplayBuffer(ReplayBuffer):
     def reset(self) -> None:
         super().reset()
         self.side.clear()
-        if self.neighbours_known is not None:
-            self.neighbours_known[:] = False
-        self._last_next = None
+        for known in (self.obs_known, self.next_known):
+            if known is not None:
+                known[:] = False
 
     def set_progress(self, progress: float) -> None:
         """Anneal PER's beta linearly from ``beta`` to ``beta_final`` as progress goes 0 -> 1."""
@@ -607,11 +603,10 @@ class PointCloudReplayBuffer(ReplayBuffer):
             "weights": weights,
             "next_action_masks": masks,
         }
-        known = self.neighbours_known
         # Normalised observations are not the stored ones: their neighbours are found anew.
-        if env is None and known is not None and known[rows, envs].all() and known[end, envs].all():
-            out["neighbours"] = self.obs_neighbours[rows, envs]
-            out["next_neighbours"] = self.next_neighbours[end, envs]
+        if self.neighbour_fn is not None and env is None:
+            out["neighbours"] = self._neighbours("obs", rows, envs, out["observations"])
+            out["next_neighbours"] = self._neighbours("next", end, envs, out["next_observations"])
         if self.gain_labels == "peek":
             out["gains"] = self.gains[rows, envs]
         elif self.gain_labels == "reward":

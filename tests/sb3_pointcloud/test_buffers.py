@@ -230,12 +230,16 @@ def _point_model(**kw):
 
 
 def test_the_buffer_keeps_the_neighbours_that_a_batch_finds():
-    """Each stored observation's first-block neighbours, found when it was added one at a time,
-    are those that a forward finds for it inside any sampled batch (an independent recount:
-    the block's own kNN on the batch)."""
+    """Each stored observation's first-block neighbours, found in the batch that first sampled
+    it, are those that a forward finds for it inside any later batch (an independent recount:
+    the block's own kNN on that batch)."""
     model = _point_model()
     model.learn(120)
-    data = model.replay_buffer.sample(16)
+    buf = model.replay_buffer
+    for _ in range(20):
+        buf.sample(16)
+    assert buf.obs_known.sum() > 16 and buf.next_known.sum() > 16
+    data = buf.sample(64)
     assert data.neighbours is not None and data.next_neighbours is not None
     ex = model.q_net.features_extractor
     for obs, kept in ((data.observations, data.neighbours), (data.next_observations, data.next_neighbours)):
@@ -266,9 +270,20 @@ def test_a_pickled_buffer_drops_the_policy_and_keeps_the_neighbours(tmp_path):
     model.load_replay_buffer(tmp_path / "rb.pkl")
     buf = model.replay_buffer
     assert buf.neighbour_fn is not None  # the model gave it back
-    assert buf.neighbours_known[: buf.pos].all()
-    state = buf.__getstate__()
-    assert state["neighbour_fn"] is None and state["_last_next"] is None
+    assert buf.obs_known.any()  # kept through the pickle
+    assert buf.__getstate__()["neighbour_fn"] is None
+
+
+def test_a_slot_written_again_forgets_its_neighbours():
+    model = _point_model()
+    model.learn(80)
+    buf = model.replay_buffer
+    buf.sample(32)
+    slot = int(np.flatnonzero(buf.obs_known[:, 0])[0])
+    buf.pos = slot
+    obs = np.zeros((1, *buf.observation_space.shape), np.float32)
+    buf.add(obs, obs, np.array([0]), np.array([0.0]), np.array([False]), [{}])
+    assert not buf.obs_known[slot, 0] and not buf.next_known[slot, 0]
 
 
 def test_a_buffer_from_before_the_neighbours_loads_and_samples_without_them():
@@ -276,10 +291,12 @@ def test_a_buffer_from_before_the_neighbours_loads_and_samples_without_them():
     model.learn(80)
     buf = model.replay_buffer
     old = {k: v for k, v in buf.__dict__.items()
-           if k not in ("neighbour_fn", "obs_neighbours", "next_neighbours", "neighbours_known", "_last_next")}
+           if k not in ("neighbour_fn", "obs_neighbours", "next_neighbours", "obs_known", "next_known")}
     fresh = type(buf).__new__(type(buf))
     fresh.__setstate__(old)
-    assert fresh.sample(8).neighbours is None
+    assert fresh.sample(8).neighbours is None  # no fn: nothing kept, the forwards find them
+    fresh.set_neighbour_fn(model.policy.neighbour_fn())
+    assert fresh.sample(8).neighbours is not None
 
 
 def test_a_bad_neighbour_fn_is_refused():
