@@ -125,7 +125,9 @@ def update_flops(model) -> float:
     data = model.replay_buffer.sample(model.batch_size)
     with FlopCounterMode(display=False) as counter:
         with model._shared_neighbours():
-            model.policy.give_neighbours(data)
+            give = getattr(model.policy, "give_neighbours", None)  # absent before the kept neighbours
+            if give is not None:
+                give(data)
             per_sample, extras = model._losses(data)
         loss = (data.weights.view(-1) * per_sample).mean() + sum(extras.values())
         model.policy.optimizer.zero_grad()
