@@ -7,6 +7,7 @@ deterministic actions, against a random legal policy on the same layouts.
 
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_pointcloud import CollisionFreeWrapper, MaskedDQN, MaskedQRDQN, Rainbow
@@ -45,9 +46,19 @@ CONFIGS = {
 }
 
 
+@pytest.fixture
+def one_thread():
+    """The float order of a reduction depends on the thread count, and these fixed-seed outcomes on
+    the float order: one thread, whatever the machine's cores or the tests before."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", list(CONFIGS))
-def test_beats_random_legal_on_a_tiny_env(algo):
+def test_beats_random_legal_on_a_tiny_env(algo, one_thread):
     head, extra, steps = CONFIGS[algo]
     env = make_vec_env(lambda: CollisionFreeWrapper(SearchCoverageEnv(**KW)), n_envs=1, seed=0)
     model = algo("PointCloudPolicy", env, policy_kwargs={"features_extractor_kwargs": EX, "net_arch": [64], **head},
