@@ -12,8 +12,9 @@ thread, so each op runs in this thread). Parts nest; each one's time excludes th
 - per update: the replay sample, the forward (the losses: online with gradients, online and
   target on the next observations), the backward, the optimizer (clipping and Adam), the
   priorities, and the weight average;
-- per target copy (every ``target_update_interval`` env steps): SB3's ``_on_step``, which also
-  moves epsilon each step; its time over the segment is counted per copy.
+- per target copy (every ``target_update_interval`` env steps): SB3's ``polyak_update`` of the
+  target net, timed on its own after the segment (median of 5; a segment shorter than the
+  interval may hold none).
 
 Each part's mean per call is multiplied by its calls in one default run (50,000 env steps,
 11,250 updates; acting forwards from the exploration schedule: steps that do not explore), which
@@ -33,12 +34,10 @@ import argparse
 import statistics
 import time
 from collections import defaultdict
-from importlib import resources
 
 import torch as th
-import yaml
 from _report import emit
-from train_throughput import _assignment, build
+from train_throughput import _assignment, build, default_config
 
 from sb3_pointcloud.callbacks import WeightAverage
 
@@ -101,10 +100,6 @@ def default_run_calls(model, n_timesteps: int, starts: int) -> dict[str, float]:
     return calls
 
 
-def default_config() -> dict:
-    return yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))["SearchCoverage-v0"]
-
-
 def gemm_rate(n: int = 1024, repeats: int = 5) -> float:
     """fp32 GFLOP/s of an n^3 matrix product on this thread, the median of ``repeats``."""
     a, b = th.randn(n, n), th.randn(n, n)
@@ -115,6 +110,19 @@ def gemm_rate(n: int = 1024, repeats: int = 5) -> float:
         a @ b
         times.append(time.thread_time() - t0)
     return 2 * n**3 / statistics.median(times) / 1e9
+
+
+def target_copy_time(model, repeats: int = 5) -> float:
+    """Seconds of one target-net copy as DQN's ``_on_step`` makes it (SB3's ``polyak_update``)."""
+    from stable_baselines3.common.utils import polyak_update
+
+    times = []
+    for _ in range(repeats):
+        t0 = time.thread_time()
+        polyak_update(model.q_net.parameters(), model.q_net_target.parameters(), model.tau)
+        polyak_update(model.batch_norm_stats, model.batch_norm_stats_target, 1.0)
+        times.append(time.thread_time() - t0)
+    return statistics.median(times)
 
 
 def update_flops(model) -> float:
@@ -153,7 +161,6 @@ def run(args) -> dict:
     clock.wrap(policy.optimizer, "step", "optimizer")
     clock.wrap(buf, "update_priorities", "priorities")
     clock.wrap(average, "_update", "weight average")
-    clock.wrap(model, "_on_step", "target copy")  # SB3's: the target copy, and the epsilon schedule
     backward, clip = th.Tensor.backward, th.nn.utils.clip_grad_norm_
     clock.wrap(th.Tensor, "backward", "update backward")
     clock.wrap(th.nn.utils, "clip_grad_norm_", "optimizer")
@@ -191,14 +198,14 @@ def main() -> None:
     if args.threads == 1:
         calls = default_run_calls(model, args.n_timesteps, default_config()["learning_starts"])
         parts = {}
-        for part in (*PER_STEP, *PER_UPDATE, "target copy"):
+        for part in (*PER_STEP, *PER_UPDATE):
             n = clock.calls.get(part, 0)
-            if part == "target copy":  # _on_step runs every env step; the copies are its cost
-                per_call = clock.time[part] / max(1, args.steps // model.target_update_interval) if n else 0.0
-            else:
-                per_call = clock.time[part] / n if n else 0.0
+            per_call = clock.time[part] / n if n else 0.0
             parts[part] = {"ms_per_call": round(1e3 * per_call, 3), "calls_in_a_run": round(calls[part]),
                            "cpu_min_in_a_run": round(per_call * calls[part] / 60, 2)}
+        per_copy = target_copy_time(model)
+        parts["target copy"] = {"ms_per_call": round(1e3 * per_copy, 3), "calls_in_a_run": round(calls["target copy"]),
+                                "cpu_min_in_a_run": round(per_copy * calls["target copy"] / 60, 2)}
         out["parts"] = parts
         out["cpu_min_a_run"] = round(sum(v["cpu_min_in_a_run"] for v in parts.values()), 1)
         flops = update_flops(model)

@@ -54,8 +54,13 @@ def _timed(obj, name: str, bucket: str, acc: dict) -> None:
     setattr(obj, name, wrapper)
 
 
+def default_config() -> dict:
+    """The shipped default's section of ``zoo_configs/rainbow.yml``."""
+    return yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))["SearchCoverage-v0"]
+
+
 def build(seed: int, learning_starts: int, overrides: dict | None = None, n_envs: int = 1):
-    conf = yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))["SearchCoverage-v0"]
+    conf = default_config()
     env_kwargs = conf.get("env_kwargs", {})
     env = DummyVecEnv([lambda: CollisionFreeWrapper(gym.make("SearchCoverage-v0", **env_kwargs))] * n_envs)
     skip = {"policy", "n_timesteps", "env_kwargs", "env_wrapper", "callback", "policy_kwargs", "replay_buffer_kwargs"}

@@ -69,7 +69,8 @@ def knn(query: th.Tensor, xyz: th.Tensor, mask: th.Tensor, k: int, self_idx: th.
     """The k nearest valid points of each query.
 
     Where a cloud has fewer than ``k`` valid points, the missing neighbours are the query's
-    own row ``self_idx``: a repeated neighbour leaves a max over K unchanged.
+    own row ``self_idx``: a repeated neighbour leaves a max over K unchanged. Points at equal
+    distances go to the lower row, whatever the batch and N.
 
     :param query: (B, S, 3)
     :param xyz: (B, N, 3)
