@@ -60,16 +60,8 @@ STATIC_VIEWS = StaticViewCache()
 def _distinct_mean(keys: np.ndarray, points: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Distinct keys (sorted), their ray counts and their point sums.
 
-    Keys index a dense space of a few tens of thousands: for many keys (a pose's static view),
-    bincount over that space beats a sort; for few (the rays on objects, per scan), a sort and
-    bincount over the distinct keys does. Both add each bin's points in input order, so they
-    give the same numbers bit for bit.
+    Keys index a dense space of a few tens of thousands, so bincount beats a sort.
     """
-    if len(keys) * 8 < n_keys:
-        ukeys, inverse = np.unique(keys, return_inverse=True)
-        counts = np.bincount(inverse, minlength=len(ukeys)).astype(np.float64)
-        sums = np.stack([np.bincount(inverse, points[:, k], minlength=len(ukeys)) for k in range(3)], 1)
-        return ukeys, counts, sums.reshape(len(ukeys), 3)
     counts = np.bincount(keys, minlength=n_keys)
     ukeys = np.flatnonzero(counts)
     sums = np.stack([np.bincount(keys, points[:, k], minlength=n_keys)[ukeys] for k in range(3)], 1)

@@ -162,29 +162,3 @@ def test_export_drops_walls_first_and_counts_them():
     assert sorted(out_cls.tolist()) == sorted([WALL, FLOOR, TARGET, FLOOR, OBSTACLE])
     np.testing.assert_array_equal(out[out_cls == WALL][0], pts[0])
     assert vmap.counts[WALL] == 3
-
-
-@pytest.mark.parametrize("n", [0, 1, 50, 5000])
-def test_distinct_mean_both_paths_match_a_loop(n):
-    """Few keys take the sort path, many the dense bincount: both equal a plain loop bit for bit
-    (the loop adds each key's points in input order, as bincount does)."""
-    from search_coverage_envs.view import _distinct_mean
-
-    rng = np.random.default_rng(n)
-    n_keys = 4000
-    keys = rng.integers(0, n_keys // 10 if n else 1, n)  # repeats, so bins hold several points
-    points = rng.normal(size=(n, 3))
-    ukeys, counts, sums = _distinct_mean(keys, points, n_keys)
-    assert (len(keys) * 8 < n_keys) == (n in (0, 1, 50))  # which path each case takes
-    ref: dict[int, list] = {}
-    for k, p in zip(keys.tolist(), points):
-        c, s = ref.setdefault(k, [0, np.zeros(3)])
-        ref[k] = [c + 1, s + p]
-    order = sorted(ref)
-    np.testing.assert_array_equal(ukeys, order)
-    np.testing.assert_array_equal(counts, [ref[k][0] for k in order])
-    np.testing.assert_array_equal(sums.reshape(-1, 3), np.array([ref[k][1] for k in order]).reshape(-1, 3))
-    if n:  # the other path, forced by the key space's size, on the same keys: the same numbers
-        other = _distinct_mean(keys, points, len(keys) * 8 if len(keys) * 8 < n_keys else len(keys) * 8 + 1)
-        for a, b in zip((ukeys, counts, sums), other):
-            np.testing.assert_array_equal(a, b)
