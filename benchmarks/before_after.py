@@ -1,7 +1,8 @@
 """Run a benchmark script on two checkouts, alternating, and report the medians and ratios.
 
 Speed claims on a noisy machine need the reference in the same run. This runs
-``<checkout>/benchmarks/<script>`` with ``PYTHONPATH=<checkout>`` for the old and the new
+``<checkout>/benchmarks/<script>`` with the checkout first on ``PYTHONPATH`` (its
+``sb3_pointcloud``, and its ``envs/`` as ``search_coverage_envs``) for the old and the new
 checkout in turn, ``--rounds`` times, reads each run's ``--json`` output and prints, for every
 numeric figure, the median old, the median new and new / old.
 
@@ -37,7 +38,11 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, float]:
 def run_once(checkout: str, script: str, args: list[str]) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "res.json")
-        env = {**os.environ, "PYTHONPATH": checkout}
+        # The env package is the checkout's envs/ folder, installed under another name
+        # (pyproject's package-dir): without this link the installed copy would be imported for
+        # both checkouts, and an env change would compare with itself.
+        os.symlink(os.path.join(os.path.abspath(checkout), "envs"), os.path.join(tmp, "search_coverage_envs"))
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([tmp, checkout])}
         subprocess.run([sys.executable, os.path.join(checkout, "benchmarks", script), *args, "--json", out],
                        check=True, env=env, cwd=checkout, stdout=subprocess.DEVNULL)
         with open(out) as f:
