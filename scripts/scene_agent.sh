@@ -4,6 +4,7 @@
 # plain play), into results/baselines_<SCENE>/rainbow_seed<S>/ so that scripts/scene_baselines.sh
 # lists it beside the baselines. Resumable: a killed run goes on from its checkpoint.
 #   nohup nice bash scripts/scene_agent.sh MultiRoom 0 > logs/agent_MultiRoom.log 2>&1 &
+# PLAN=1 also plays the model through the seen-map planner (`evaluate --plan`) into <out>_plan.
 # A variant of the default: TAG names it (the run and results folders get _TAG) and ENV_KWARGS adds
 # key:value pairs to the scene's env_kwargs in the YAML (read from it and passed whole, since the
 # zoo's --env-kwargs replaces the dict), e.g. TAG=frontier ENV_KWARGS="frontier:True".
@@ -62,6 +63,13 @@ cp "$zip" "$label"
 OMP_NUM_THREADS=$THREADS $PY -m sb3_pointcloud evaluate --agents "$label" --env "$ENV_ID" \
     --episodes "$EPISODES" --steps 100 --seed 0 --out "$out" --no-progress --overwrite
 [ -f "$cpu" ] && cp "$cpu" "$out/cpu.txt"
+# PLAN=1: the same model through the seen-map planner too (`evaluate --plan`), into <out>_plan, its CPU beside it.
+if [ -n "${PLAN:-}" ]; then
+    OMP_NUM_THREADS=$THREADS /usr/bin/time -o "$run/plan_cpu.txt" -f '%U %S %e' $PY -m sb3_pointcloud evaluate \
+        --agents "$label" --env "$ENV_ID" --plan --episodes "$EPISODES" --steps 100 --seed 0 --out "${out}_plan" \
+        --no-progress --overwrite
+    cp "$run/plan_cpu.txt" "${out}_plan/cpu.txt"
+fi
 # A config that deploys a weight average (callbacks.WeightAverage deploy=...) saves the weights that trained
 # beside it: played on the same layouts into <out>_online, the pair of the deployed model.
 online=$dir/weight_online.zip
