@@ -223,12 +223,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plan(r)
     r.set_defaults(func=cmd_record_episode)
 
-    from . import main_job, report, study, study_report
+    from . import distill, main_job, report, study, study_report
 
     study.add_parser(sub)
     study_report.add_parser(sub)
     report.add_parser(sub)
     main_job.add_parser(sub)
+    distill.add_parser(sub)
     p.allow_abbrev = False  # no prefixes: `--episode 5` is an error, not --episodes
     for command in sub.choices.values():
         command.allow_abbrev = False

@@ -1,0 +1,293 @@
+"""Distil the seen-map planner back into the network, so that one forward pass plays like it.
+
+``python -m sb3_pointcloud distill MODEL --out DIR`` (issue 44, section 3), DAgger (Ross et al.
+2011) with a fixed teacher:
+
+- The teacher is :class:`~sb3_pointcloud.planner.SeenPlanner` around a frozen copy of the model.
+  It reads only the observations (the seen map), never the env's layout or ``peek``: the labels
+  are fair, no simulator-only signal is used.
+- Round 0 lets the teacher act; every later round lets the student (the network being trained,
+  masked argmax) act, and the teacher labels the states that the student visits. The data of all
+  rounds is kept (DAgger's aggregate).
+- After each round the student takes ``updates`` Adam steps of a large-margin loss on its expected
+  Q (Hester et al. 2018's DQfD margin, over the legal actions only): ``max_a [Q(s,a) + margin *
+  (a != label)] - Q(s, label)``. It is zero once the label leads every other legal action by the
+  margin, so states where the student already agrees change little; where the teacher falls back
+  to the Q-argmax, the label is the frozen model's own choice.
+- The layouts are ``reset(seed=seed..)``, by default from 20000, away from the protocol (0-99)
+  and the layouts the planner was chosen on (1000-1029).
+- Resumable: after each round, the student, the data and the history are written atomically
+  under ``--out``; a rerun of the same command goes on from the last finished round.
+
+The result is a plain model zip: ``evaluate --agents DIR/model.zip`` plays it alone, and with
+``--plan`` it plans with its new Q at the leaves.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import torch as th
+
+from .checks import check_number
+from .io import atomic_write
+from .masks import env_masks
+from .planner import DEFAULT_PLANNER, SeenPlanner, parse_rule
+
+STATE_FILES = ("model.zip", "data.npz", "distill.json")
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    """The knobs of :func:`distill` (defaults: those of the shipped distilled agent's recipe).
+
+    :param rounds: DAgger rounds (round 0: the teacher acts)
+    :param episodes: episodes collected per round
+    :param steps: steps per episode
+    :param updates: gradient steps after each round
+    :param batch_size: states per gradient step, drawn uniformly from all rounds' data
+    :param learning_rate: Adam's step size
+    :param loss: ``"margin"``: the teacher's action by a margin (plus the anchor); ``"value"``:
+        regress Q on every legal action to the teacher model's Q plus ``gain_weight`` times the
+        seen map's two-step gain (the ``mix`` rule's score, learnt as a value)
+    :param margin: the margin in points (the Q's unit) by which the label must lead
+    :param anchor: the weight of ``mean_a legal (Q(s,a) - Q_teacher(s,a))^2``, which keeps the
+        student's Q near the frozen model's where the margin asks nothing
+    :param seed: the first layout (``reset(seed=seed + k)``)
+    """
+
+    rounds: int = 4
+    episodes: int = 20
+    steps: int = 100
+    updates: int = 1000
+    batch_size: int = 64
+    learning_rate: float = 1e-4
+    loss: str = "margin"
+    margin: float = 1.0
+    anchor: float = 0.1
+    gain_weight: float = 1.0
+    seed: int = 20_000
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "episodes", "steps", "updates", "batch_size"):
+            check_number(name, getattr(self, name), 1, integer=True)
+        check_number("learning_rate", self.learning_rate, 0.0, low_open=True)
+        check_number("margin", self.margin, 0.0)
+        check_number("anchor", self.anchor, 0.0)
+        check_number("gain_weight", self.gain_weight, 0.0)
+        if self.loss not in ("margin", "value"):
+            raise ValueError(f"loss must be 'margin' or 'value', got {self.loss!r}")
+        check_number("seed", self.seed, 0, integer=True)
+
+
+def margin_loss(q: th.Tensor, labels: th.Tensor, masks: th.Tensor, margin: float) -> th.Tensor:
+    """(B,) DQfD's large-margin loss over the legal actions.
+
+    :param q: (B, A) Q-values
+    :param labels: (B,) the teacher's actions (legal)
+    :param masks: (B, A) bool, True = legal
+    :param margin: what every other legal action is charged
+    """
+    rows = th.arange(q.shape[0], device=q.device)
+    if not bool(masks[rows, labels].all()):
+        raise ValueError("a label is an illegal action of its state")
+    charged = q + margin * (th.arange(q.shape[1], device=q.device)[None, :] != labels[:, None])
+    charged = charged.masked_fill(~masks, -th.inf)
+    return charged.max(dim=1).values - q[rows, labels]
+
+
+def collect(student, teacher: SeenPlanner, env, episodes: int, steps: int, seed: int, student_acts: bool,
+            progress=None) -> dict[str, np.ndarray]:
+    """Play ``episodes`` from ``reset(seed=seed..)``, the student or the teacher acting; the teacher
+    labels every state.
+
+    :return: ``obs`` (N, ...), ``masks`` (N, A), ``labels`` (N,), ``q_teacher`` (N, A) the
+        teacher model's Q, ``agree`` (N,) whether the student's masked argmax is the label, and
+        ``points`` / ``area`` per episode (the actor's)
+    """
+    obs_rows, mask_rows, labels, q_rows, gain_rows, agree, points, area = [], [], [], [], [], [], [], []
+    for e in range(episodes):
+        obs, info = env.reset(seed=seed + e)
+        teacher.reset()
+        curve = []
+        for t in range(steps):
+            mask = env_masks(env)
+            label = int(teacher.predict(obs, episode_start=np.array([t == 0]), action_masks=mask)[0])
+            mine = int(student.masked_argmax(obs[None], mask[None])[0])
+            obs_rows.append(obs), mask_rows.append(mask), labels.append(label), q_rows.append(teacher.last_q)
+            gain_rows.append(np.where(mask, teacher.last_gains, 0.0))
+            agree.append(mine == label)
+            obs, _, terminated, truncated, info = env.step(mine if student_acts else label)
+            curve.append(int(info["targets_found"]) + int(info["floor_found"]))
+            if progress is not None:
+                progress.update(1)
+            if terminated or truncated:
+                break
+        points.append(curve[-1])
+        area.append(float(np.mean(curve)))
+    return {"obs": np.stack(obs_rows), "masks": np.stack(mask_rows), "labels": np.array(labels, dtype=np.int64),
+            "q_teacher": np.stack(q_rows).astype(np.float32), "gains": np.stack(gain_rows).astype(np.float32),
+            "agree": np.array(agree), "points": np.array(points, dtype=np.float64),
+            "area": np.array(area, dtype=np.float64)}
+
+
+def train_student(student, data: dict[str, np.ndarray], config: DistillConfig, optimizer, rng: np.random.Generator,
+                  progress=None) -> float:
+    """``config.updates`` gradient steps of :func:`margin_loss` plus the anchor on ``data``; the mean loss."""
+    policy = student.policy
+    policy.set_training_mode(True)
+    n, losses = len(data["labels"]), []
+    for _ in range(config.updates):
+        idx = rng.integers(0, n, size=min(config.batch_size, n))
+        obs_t, _ = policy.obs_to_tensor(data["obs"][idx])
+        q = student.q_net(obs_t).float()
+        masks = th.as_tensor(data["masks"][idx])
+        q_teacher = th.as_tensor(data["q_teacher"][idx])
+        if config.loss == "value":
+            target = q_teacher + config.gain_weight * th.as_tensor(data["gains"][idx])
+            loss = (((q - target) ** 2) * masks).sum() / masks.sum()
+        else:
+            loss = margin_loss(q, th.as_tensor(data["labels"][idx]), masks, config.margin).mean()
+            if config.anchor > 0:
+                loss = loss + config.anchor * (((q - q_teacher) ** 2) * masks).sum() / masks.sum()
+        optimizer.zero_grad()
+        loss.backward()
+        th.nn.utils.clip_grad_norm_(policy.parameters(), student.max_grad_norm)
+        optimizer.step()
+        losses.append(loss.item())
+        if progress is not None:
+            progress.update(1)
+    policy.set_training_mode(False)
+    return float(np.mean(losses))
+
+
+def _merge(a: dict[str, np.ndarray] | None, b: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    keys = ("obs", "masks", "labels", "q_teacher", "gains")
+    return {k: b[k] for k in keys} if a is None else {k: np.concatenate([a[k], b[k]]) for k in keys}
+
+
+def _cpu_seconds() -> float:
+    t = os.times()
+    return t.user + t.system
+
+
+def distill(student, env, config: DistillConfig = DistillConfig(), rule: str = DEFAULT_PLANNER, out: str | None = None,
+            teacher_model=None, progress: bool = True) -> list[dict]:
+    """Train ``student`` (a loaded model of ours, changed in place) to act like the planner ``rule``
+    around ``teacher_model`` (default: a frozen copy of the student as given).
+
+    :param out: a folder for the state after each round (see the module's docstring); a run
+        that finds it goes on from there, up to ``config.rounds`` (the rest of its config must be the same)
+    :return: one dict per round: the data collected, the student's agreement with the teacher
+        on it before training on it, the actor's points, the loss and the CPU seconds
+    """
+    from tqdm.auto import tqdm
+
+    teacher = SeenPlanner(teacher_model if teacher_model is not None else copy.deepcopy(student), env, parse_rule(rule))
+    history, data = [], None
+    if out is not None and os.path.exists(os.path.join(out, "distill.json")):
+        history, data = _resume(student, out, config, rule)
+        if len(history) >= config.rounds:
+            return history
+    optimizer = th.optim.Adam(student.policy.parameters(), lr=config.learning_rate)
+    if out is not None and history:
+        optimizer.load_state_dict(th.load(os.path.join(out, "optimizer.pt"), weights_only=True))
+    per_round = config.episodes * config.steps + config.updates
+    with tqdm(total=config.rounds * per_round, initial=len(history) * per_round, unit="step",
+              disable=not progress, desc="distil") as bar:
+        for r in range(len(history), config.rounds):
+            start = _cpu_seconds()
+            rng = np.random.default_rng(config.seed + r)
+            new = collect(student, teacher, env, config.episodes, config.steps,
+                          config.seed + r * config.episodes, student_acts=r > 0, progress=bar)
+            data = _merge(data, new)
+            loss = train_student(student, data, config, optimizer, rng, progress=bar)
+            history.append({"round": r, "actor": "student" if r > 0 else "teacher", "states": int(len(new["labels"])),
+                            "total_states": int(len(data["labels"])), "agreement": float(new["agree"].mean()),
+                            "actor_points": float(new["points"].mean()), "actor_area": float(new["area"].mean()),
+                            "loss": loss, "cpu_s": round(_cpu_seconds() - start, 1)})
+            bar.write(f"round {r}: {history[-1]['actor']} acted, agreement {history[-1]['agreement']:.3f}, "
+                      f"points {history[-1]['actor_points']:.1f}, area {history[-1]['actor_area']:.1f}, loss {loss:.3f}")
+            if out is not None:
+                _save_state(student, optimizer, data, history, config, rule, out)
+    return history
+
+
+def _save_state(student, optimizer, data, history, config: DistillConfig, rule: str, out: str) -> None:
+    os.makedirs(out, exist_ok=True)
+    tmp = os.path.join(out, "model.tmp.zip")
+    student.save(tmp)
+    os.replace(tmp, os.path.join(out, "model.zip"))
+    atomic_write(os.path.join(out, "optimizer.pt"), lambda fh: th.save(optimizer.state_dict(), fh), binary=True)
+    atomic_write(os.path.join(out, "data.npz"), lambda fh: np.savez(fh, **data), binary=True)
+    state = {"config": dataclasses.asdict(config), "rule": rule, "rounds": history}
+    atomic_write(os.path.join(out, "distill.json"), lambda fh: json.dump(state, fh, indent=1))
+
+
+def _resume(student, out: str, config: DistillConfig, rule: str):
+    with open(os.path.join(out, "distill.json")) as fh:
+        state = json.load(fh)
+    mine = dataclasses.asdict(config)
+    saved = {**mine, **state["config"], "rounds": 0}  # a field it predates: read as given now
+    if saved != {**mine, "rounds": 0} or state["rule"] != rule:
+        raise ValueError(f"{out!r} holds a distillation with other settings ({state['config']}, rule {state['rule']!r}); "
+                         "give another --out, or the same settings (any --rounds) to go on with it")
+    saved = type(student).load(os.path.join(out, "model.zip"), buffer_size=1, device="cpu")
+    student.policy.load_state_dict(saved.policy.state_dict())
+    with np.load(os.path.join(out, "data.npz")) as z:
+        data = {k: z[k] for k in z.files}
+    return state["rounds"], data
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("distill", help="train a model to act like the seen-map planner (DAgger; reads only observations)")
+    p.add_argument("model", help="a saved model (.zip) of ours, e.g. a main-job seed's final model")
+    p.add_argument("--out", required=True, help="the folder for model.zip, distill.json and the state to resume from")
+    p.add_argument("--env", default="SearchCoverage-v0")
+    p.add_argument("--plan", default=DEFAULT_PLANNER, metavar="NAME", help=f"the teacher planner (default {DEFAULT_PLANNER})")
+    defaults = DistillConfig()
+    for field in dataclasses.fields(DistillConfig):
+        p.add_argument("--" + field.name.replace("_", "-"), type=type(getattr(defaults, field.name)),
+                       default=getattr(defaults, field.name))
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_distill)
+
+
+def cmd_distill(args) -> int:
+    from .cli import check_out_dir
+    from .evaluation import check_model_fits, load_model
+    from .experiment import make_env
+    from .model_files import play_env_kwargs
+
+    try:
+        config = DistillConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(DistillConfig)})
+        rule = args.plan
+        parse_rule(rule)
+    except ValueError as err:
+        raise SystemExit(f"distill: {err}") from None
+    try:
+        student = load_model(args.model)
+    except ValueError as err:
+        raise SystemExit(f"distill {args.model!r}: {err}") from None
+    if not hasattr(student, "masked_argmax"):
+        raise SystemExit(f"distill {args.model!r}: a {type(student).__name__} has no Q-values to distil into")
+    check_out_dir("--out", args.out)
+    th.set_num_threads(1)
+    env = make_env(args.env, play_env_kwargs({}, args.model, config.steps), config.steps)
+    try:
+        check_model_fits(student, env, args.model)
+        history = distill(student, env, config, rule, out=args.out, teacher_model=load_model(args.model),
+                          progress=not args.no_progress)
+    except ValueError as err:
+        raise SystemExit(f"distill: {err}") from None
+    print(f"wrote {os.path.join(args.out, 'model.zip')} after {len(history)} rounds; "
+          f"agreement {' '.join(format(h['agreement'], '.3f') for h in history)}")
+    return 0
+
+
+__all__ = ["DistillConfig", "collect", "distill", "margin_loss", "train_student"]
