@@ -44,7 +44,8 @@ STATE_FILES = ("model.zip", "data.npz", "distill.json")
 
 @dataclass(frozen=True)
 class DistillConfig:
-    """The knobs of :func:`distill` (defaults: those of the shipped distilled agent's recipe).
+    """The knobs of :func:`distill`; the defaults were chosen with the shipped agent on layouts
+    1000-1029 (docs/results.md, "Distilling the planner").
 
     :param rounds: DAgger rounds (round 0: the teacher acts)
     :param episodes: episodes collected per round
@@ -52,25 +53,20 @@ class DistillConfig:
     :param updates: gradient steps after each round
     :param batch_size: states per gradient step, drawn uniformly from all rounds' data
     :param learning_rate: Adam's step size
-    :param loss: ``"margin"``: the teacher's action by a margin (plus the anchor); ``"value"``:
-        regress Q on every legal action to the teacher model's Q plus ``gain_weight`` times the
-        seen map's two-step gain (the ``mix`` rule's score, learnt as a value)
     :param margin: the margin in points (the Q's unit) by which the label must lead
     :param anchor: the weight of ``mean_a legal (Q(s,a) - Q_teacher(s,a))^2``, which keeps the
         student's Q near the frozen model's where the margin asks nothing
     :param seed: the first layout (``reset(seed=seed + k)``)
     """
 
-    rounds: int = 4
+    rounds: int = 12
     episodes: int = 20
     steps: int = 100
-    updates: int = 1000
+    updates: int = 250
     batch_size: int = 64
     learning_rate: float = 1e-4
-    loss: str = "margin"
     margin: float = 1.0
     anchor: float = 0.1
-    gain_weight: float = 1.0
     seed: int = 20_000
 
     def __post_init__(self) -> None:
@@ -79,9 +75,6 @@ class DistillConfig:
         check_number("learning_rate", self.learning_rate, 0.0, low_open=True)
         check_number("margin", self.margin, 0.0)
         check_number("anchor", self.anchor, 0.0)
-        check_number("gain_weight", self.gain_weight, 0.0)
-        if self.loss not in ("margin", "value"):
-            raise ValueError(f"loss must be 'margin' or 'value', got {self.loss!r}")
         check_number("seed", self.seed, 0, integer=True)
 
 
@@ -110,7 +103,7 @@ def collect(student, teacher: SeenPlanner, env, episodes: int, steps: int, seed:
         teacher model's Q, ``agree`` (N,) whether the student's masked argmax is the label, and
         ``points`` / ``area`` per episode (the actor's)
     """
-    obs_rows, mask_rows, labels, q_rows, gain_rows, agree, points, area = [], [], [], [], [], [], [], []
+    obs_rows, mask_rows, labels, q_rows, agree, points, area = [], [], [], [], [], [], []
     for e in range(episodes):
         obs, info = env.reset(seed=seed + e)
         teacher.reset()
@@ -120,7 +113,6 @@ def collect(student, teacher: SeenPlanner, env, episodes: int, steps: int, seed:
             label = int(teacher.predict(obs, episode_start=np.array([t == 0]), action_masks=mask)[0])
             mine = int(student.masked_argmax(obs[None], mask[None])[0])
             obs_rows.append(obs), mask_rows.append(mask), labels.append(label), q_rows.append(teacher.last_q)
-            gain_rows.append(np.where(mask, teacher.last_gains, 0.0))
             agree.append(mine == label)
             obs, _, terminated, truncated, info = env.step(mine if student_acts else label)
             curve.append(int(info["targets_found"]) + int(info["floor_found"]))
@@ -131,8 +123,7 @@ def collect(student, teacher: SeenPlanner, env, episodes: int, steps: int, seed:
         points.append(curve[-1])
         area.append(float(np.mean(curve)))
     return {"obs": np.stack(obs_rows), "masks": np.stack(mask_rows), "labels": np.array(labels, dtype=np.int64),
-            "q_teacher": np.stack(q_rows).astype(np.float32), "gains": np.stack(gain_rows).astype(np.float32),
-            "agree": np.array(agree), "points": np.array(points, dtype=np.float64),
+            "q_teacher": np.stack(q_rows).astype(np.float32), "agree": np.array(agree), "points": np.array(points, dtype=np.float64),
             "area": np.array(area, dtype=np.float64)}
 
 
@@ -147,14 +138,10 @@ def train_student(student, data: dict[str, np.ndarray], config: DistillConfig, o
         obs_t, _ = policy.obs_to_tensor(data["obs"][idx])
         q = student.q_net(obs_t).float()
         masks = th.as_tensor(data["masks"][idx])
-        q_teacher = th.as_tensor(data["q_teacher"][idx])
-        if config.loss == "value":
-            target = q_teacher + config.gain_weight * th.as_tensor(data["gains"][idx])
-            loss = (((q - target) ** 2) * masks).sum() / masks.sum()
-        else:
-            loss = margin_loss(q, th.as_tensor(data["labels"][idx]), masks, config.margin).mean()
-            if config.anchor > 0:
-                loss = loss + config.anchor * (((q - q_teacher) ** 2) * masks).sum() / masks.sum()
+        loss = margin_loss(q, th.as_tensor(data["labels"][idx]), masks, config.margin).mean()
+        if config.anchor > 0:
+            drift = (q - th.as_tensor(data["q_teacher"][idx])) ** 2
+            loss = loss + config.anchor * (drift * masks).sum() / masks.sum()
         optimizer.zero_grad()
         loss.backward()
         th.nn.utils.clip_grad_norm_(policy.parameters(), student.max_grad_norm)
@@ -167,7 +154,7 @@ def train_student(student, data: dict[str, np.ndarray], config: DistillConfig, o
 
 
 def _merge(a: dict[str, np.ndarray] | None, b: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    keys = ("obs", "masks", "labels", "q_teacher", "gains")
+    keys = ("obs", "masks", "labels", "q_teacher")
     return {k: b[k] for k in keys} if a is None else {k: np.concatenate([a[k], b[k]]) for k in keys}
 
 

@@ -178,7 +178,6 @@ class SeenPlanner:
         self.seen = SeenMap(env)
         self.forwards = 0  # network forwards made, for the cost per decision
         self.last_q: np.ndarray | None = None
-        self.last_gains: np.ndarray | None = None
 
     def reset(self) -> None:
         self.seen.reset()
@@ -198,7 +197,7 @@ class SeenPlanner:
         self.model.policy.set_training_mode(False)
         q = self.model._q_numpy(batch)[0]
         self.forwards += 1
-        self.last_q, self.last_gains = q, gains  # (A,) each: this decision's inputs, for a caller that wants them
+        self.last_q = q  # (A,) this decision's Q, for a caller that also wants it
         action = self.rule.choose(gains, q, mask)
         return (np.int64(action) if single else np.array([action])), state
 
