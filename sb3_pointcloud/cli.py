@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -124,6 +125,63 @@ def _planner(name: str, agent, env, spec: str):
         raise SystemExit(f"--plan with {spec!r}: {err}") from None
 
 
+def _add_distill(sub) -> None:
+    from .distill import DistillConfig
+    from .planner import DEFAULT_PLANNER
+
+    p = sub.add_parser("distill", help="train a model to act like the seen-map planner (DAgger; reads only observations)")
+    p.add_argument("model", help="a saved model (.zip) of ours, e.g. a main-job seed's final model")
+    p.add_argument("--out", required=True, help="the folder for model.zip, distill.json and the state to resume from "
+                                                "(rerun the same command to go on after a kill; a larger --rounds adds rounds)")
+    p.add_argument("--env", default="SearchCoverage-v0")
+    p.add_argument("--plan", default=DEFAULT_PLANNER, metavar="NAME", help=f"the teacher planner (default {DEFAULT_PLANNER})")
+    helps = {"rounds": "DAgger rounds; round 0 lets the teacher act", "episodes": "episodes collected per round",
+             "steps": "steps per episode", "updates": "gradient steps after each round",
+             "batch_size": "states per gradient step", "learning_rate": "Adam's step size",
+             "margin": "points by which the teacher's action must lead the others' Q",
+             "anchor": "weight of the squared drift from the frozen model's Q",
+             "seed": "the first layout, reset(seed=SEED..); away from the protocol's 0-99 and the tuning 1000-1029"}
+    defaults = DistillConfig()
+    for field in dataclasses.fields(DistillConfig):
+        value = getattr(defaults, field.name)
+        p.add_argument("--" + field.name.replace("_", "-"), type=type(value), default=value,
+                       help=f"{helps[field.name]} (default {value:g})")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_distill)
+
+
+def cmd_distill(args) -> int:
+    import torch as th
+
+    from .distill import DistillConfig, distill
+    from .evaluation import check_model_fits, load_model
+    from .planner import parse_rule
+
+    try:
+        config = DistillConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(DistillConfig)})
+        parse_rule(args.plan)
+    except ValueError as err:
+        raise SystemExit(f"distill: {err}") from None
+    try:
+        student = load_model(args.model)
+    except ValueError as err:
+        raise SystemExit(f"distill {args.model!r}: {err}") from None
+    if not hasattr(student, "masked_argmax"):
+        raise SystemExit(f"distill {args.model!r}: a {type(student).__name__} has no Q-values to distil into")
+    check_out_dir("--out", args.out)
+    th.set_num_threads(1)
+    env = make_env(args.env, play_env_kwargs({}, args.model, config.steps), config.steps)
+    try:
+        check_model_fits(student, env, args.model)
+        history = distill(student, env, config, args.plan, out=args.out, teacher_model=load_model(args.model),
+                          progress=not args.no_progress)
+    except ValueError as err:
+        raise SystemExit(f"distill: {err}") from None
+    print(f"wrote {os.path.join(args.out, 'model.zip')} after {len(history)} rounds; agreement with the teacher "
+          f"on each round's new states: {' '.join(format(h['agreement'], '.3f') for h in history)}")
+    return 0
+
+
 def _add_plan(parser) -> None:
     from .planner import DEFAULT_PLANNER, PLANNERS
 
@@ -223,13 +281,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plan(r)
     r.set_defaults(func=cmd_record_episode)
 
-    from . import distill, main_job, report, study, study_report
+    from . import main_job, report, study, study_report
 
     study.add_parser(sub)
     study_report.add_parser(sub)
     report.add_parser(sub)
     main_job.add_parser(sub)
-    distill.add_parser(sub)
+    _add_distill(sub)
     p.allow_abbrev = False  # no prefixes: `--episode 5` is an error, not --episodes
     for command in sub.choices.values():
         command.allow_abbrev = False

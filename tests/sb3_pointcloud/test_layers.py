@@ -19,7 +19,7 @@ FLOORS = {
         "algorithms.masked", "algorithms.registry", "__init__"},
     1: {"zoo", "zoo.registry", "zoo.patches", "zoo.parser"},
     2: {"evaluation", "diagnostics", "experiment", "study", "study.sampler", "study.settings", "study.storage",
-        "study.trial", "study.worker", "study_report", "report", "main_job"},
+        "study.trial", "study.worker", "study_report", "report", "main_job", "distill"},
     3: {"cli", "__main__"},
 }
 FLOOR_OF = {m: f for f, ms in FLOORS.items() for m in ms}
