@@ -35,6 +35,7 @@ import numpy as np
 import torch as th
 
 from .checks import check_number
+from .evaluation import _points as episode_points
 from .io import atomic_write
 from .masks import env_masks
 from .planner import DEFAULT_PLANNER, SeenPlanner, parse_rule
@@ -108,14 +109,14 @@ def collect(student, teacher: SeenPlanner, env, episodes: int, steps: int, seed:
         obs, info = env.reset(seed=seed + e)
         teacher.reset()
         curve = []
-        for t in range(steps):
+        for _ in range(steps):
             mask = env_masks(env)
-            label = int(teacher.predict(obs, episode_start=np.array([t == 0]), action_masks=mask)[0])
+            label = int(teacher.predict(obs, action_masks=mask)[0])
             mine = int(student.masked_argmax(obs[None], mask[None])[0])
             obs_rows.append(obs), mask_rows.append(mask), labels.append(label), q_rows.append(teacher.last_q)
             agree.append(mine == label)
             obs, _, terminated, truncated, info = env.step(mine if student_acts else label)
-            curve.append(int(info["targets_found"]) + int(info["floor_found"]))
+            curve.append(episode_points(info)[0])
             if progress is not None:
                 progress.update(1)
             if terminated or truncated:
