@@ -47,31 +47,44 @@ def _tiny_model():
                                   "v_max": 60.0})
 
 
-def test_the_student_learns_the_teachers_choices_and_a_run_resumes(tmp_path):
+def _teacher_and_env(student):
     import copy
 
     from sb3_pointcloud import CollisionFreeWrapper
 
+    teacher = SeenPlanner(copy.deepcopy(student), CollisionFreeWrapper(SearchCoverageEnv(**KW)))
+    return teacher, CollisionFreeWrapper(SearchCoverageEnv(**KW))
+
+
+def test_the_student_learns_the_teachers_choices(tmp_path):
     th.manual_seed(0)
     student = _tiny_model()
-    teacher = SeenPlanner(copy.deepcopy(student), CollisionFreeWrapper(SearchCoverageEnv(**KW)))
-    env = CollisionFreeWrapper(SearchCoverageEnv(**KW))
+    teacher, env = _teacher_and_env(student)
     # The teacher's own states, where its seen-map paths lead and an untrained Q mostly disagrees.
     held = collect(student, teacher, env, episodes=2, steps=20, seed=50, student_acts=False)
     before = held["agree"].mean()
-    config = DistillConfig(rounds=1, episodes=4, steps=20, updates=150, batch_size=32, learning_rate=3e-3, margin=1.0, anchor=0.0,
+    # 150 updates at 3e-3 fitted by chance: 0.6 agreement at two torch threads, 0.325 at one. These
+    # settings give 0.775 at one thread and 0.8 at two.
+    config = DistillConfig(rounds=1, episodes=4, steps=20, updates=600, batch_size=32, learning_rate=1e-3, margin=1.0, anchor=0.0,
                            seed=50)
     history = distill(student, env, config, out=str(tmp_path), teacher_model=teacher.model, progress=False)
     after = collect(student, teacher, env, episodes=2, steps=20, seed=50, student_acts=False)["agree"].mean()
     assert history[0]["actor"] == "teacher" and history[0]["states"] == 80
-    assert after >= before + 0.25, (before, after)  # it fits the teacher's choices on the states it trained on
+    assert after >= before + 0.3, (before, after)  # it fits the teacher's choices on the states it trained on
     assert sorted(os.listdir(tmp_path)) == ["data.npz", "distill.json", "model.zip", "optimizer.pt"]
 
+
+def test_a_run_resumes_and_more_rounds_extend_it(tmp_path):
+    th.manual_seed(0)
+    student = _tiny_model()
+    teacher, env = _teacher_and_env(student)
+    config = DistillConfig(rounds=1, episodes=2, steps=20, updates=5, batch_size=8, seed=50)
+    distill(student, env, config, out=str(tmp_path), teacher_model=teacher.model, progress=False)
     # Going on with --rounds 2: round 0 is read back, round 1 lets the student act on new layouts.
     again = _tiny_model()
     history = distill(again, env, DistillConfig(**{**config.__dict__, "rounds": 2}), out=str(tmp_path),
                       teacher_model=teacher.model, progress=False)
-    assert [h["actor"] for h in history] == ["teacher", "student"] and history[1]["total_states"] == 160
+    assert [h["actor"] for h in history] == ["teacher", "student"] and history[1]["total_states"] == 80
     with open(tmp_path / "distill.json") as fh:
         assert len(json.load(fh)["rounds"]) == 2
     with pytest.raises(ValueError, match="holds a distillation with other settings"):
