@@ -52,7 +52,10 @@ def main() -> None:
     for folder, (name, r) in rows.items():
         print(f"| {name} ({folder}) | " + " | ".join(f"{v:.1f}" for v in r) + " |")
     mean, half = t_interval(scores)
-    print("| mean (95 % t-interval) | " + " | ".join(f"{m:.1f} ± {h:.1f}" for m, h in zip(mean, half)) + " |")
+    if len(rows) < 2:
+        print("- one seed: no interval over seeds (one seed is an anecdote)")
+    else:
+        print("| mean (95 % t-interval) | " + " | ".join(f"{m:.1f} ± {h:.1f}" for m, h in zip(mean, half)) + " |")
     agg = {c: {"mean": round(float(m), 2), "t95": round(float(h), 2),
                "iqm_over_seeds": [round(float(v), 2) for v in iqm(scores[:, i : i + 1])]}
            for i, (c, m, h) in enumerate(zip(cols, mean, half))}
@@ -67,7 +70,8 @@ def main() -> None:
         for folder, pair, d in zip(args.folders, args.minus, diff):
             print(f"| {folder} - {pair} | " + " | ".join(f"{v:+.1f}" for v in d) + " |")
         dm, dh = t_interval(diff)
-        print("| mean (95 % t-interval) | " + " | ".join(f"{m:+.1f} ± {h:.1f}" for m, h in zip(dm, dh)) + " |")
+        if len(rows) > 1:
+            print("| mean (95 % t-interval) | " + " | ".join(f"{m:+.1f} ± {h:.1f}" for m, h in zip(dm, dh)) + " |")
         diff = {c: {"mean": round(float(m), 2), "t95": round(float(h), 2)} for c, m, h in zip(cols, dm, dh)}
     if args.json:
         out = {"runs": {f: dict(zip(["agent", *cols], [n, *r])) for f, (n, r) in rows.items()}, "aggregate": agg}
