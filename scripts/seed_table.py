@@ -62,21 +62,21 @@ def main() -> None:
     for c in ("step 100", "area"):
         point, low, high = agg[c]["iqm_over_seeds"]
         print(f"- {c}: IQM over the {len(rows)} seeds' means {point:.1f} [{low:.1f}, {high:.1f}]")
-    diff = None
+    difference = None
     if args.minus is not None:
-        diff = scores - np.array([seed_row(folder)[1] for folder in args.minus])
+        diffs = scores - np.array([seed_row(folder)[1] for folder in args.minus])
         print("| seed's difference | " + " | ".join(cols) + " |")
         print("|---" * (len(cols) + 1) + "|")
-        for folder, pair, d in zip(args.folders, args.minus, diff):
+        for folder, pair, d in zip(args.folders, args.minus, diffs):
             print(f"| {folder} - {pair} | " + " | ".join(f"{v:+.1f}" for v in d) + " |")
-        dm, dh = t_interval(diff)
+        dm, dh = t_interval(diffs)
         if len(rows) > 1:
             print("| mean (95 % t-interval) | " + " | ".join(f"{m:+.1f} ± {h:.1f}" for m, h in zip(dm, dh)) + " |")
-        diff = {c: {"mean": round(float(m), 2), "t95": round(float(h), 2)} for c, m, h in zip(cols, dm, dh)}
+        difference = {c: {"mean": round(float(m), 2), "t95": round(float(h), 2)} for c, m, h in zip(cols, dm, dh)}
     if args.json:
         out = {"runs": {f: dict(zip(["agent", *cols], [n, *r])) for f, (n, r) in rows.items()}, "aggregate": agg}
-        if diff is not None:
-            out["minus"] = {"pairs": dict(zip(args.folders, args.minus)), "difference": diff}
+        if difference is not None:
+            out["minus"] = {"pairs": dict(zip(args.folders, args.minus)), "difference": difference}
         with open(args.json + ".tmp", "w") as f:
             json.dump(out, f, indent=1)
         os.replace(args.json + ".tmp", args.json)

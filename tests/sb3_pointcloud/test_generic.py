@@ -48,9 +48,9 @@ def _masked_env():
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", [MaskedDQN, MaskedQRDQN, Rainbow])
 def test_mlp_policy_on_an_action_masker_env_learns_the_shortest_path(algo):
-    extra = {"policy_kwargs": {"n_atoms": 21, "v_min": -1.0, "v_max": 1.5}} if algo is Rainbow else {}
-    if algo is MaskedQRDQN:  # 25 quantiles, not sb3-contrib's 200: its (B, 200, 200) loss made this test 9x DQN's
-        extra = {"policy_kwargs": {"n_quantiles": 25}}
+    # QR-DQN: 25 quantiles, not sb3-contrib's 200, whose (B, 200, 200) loss made this test 9x DQN's.
+    extra = {Rainbow: {"policy_kwargs": {"n_atoms": 21, "v_min": -1.0, "v_max": 1.5}},
+             MaskedQRDQN: {"policy_kwargs": {"n_quantiles": 25}}}.get(algo, {})
     model = algo("MlpPolicy", _masked_env(), learning_starts=100, buffer_size=5000, learning_rate=2e-3,
                  target_update_interval=100, exploration_fraction=0.3, gamma=0.95, seed=0, train_freq=1, **extra)
     assert not model.replay_buffer.compress  # plain storage for a non-point-cloud space
