@@ -92,6 +92,12 @@ tf2-30k-SearchCoverage-v0:  # twice the replay ratio at about the default's CPU
   <<: *cpu
   n_timesteps: !!float 3e4
   train_freq: 2
+lean-SearchCoverage-v0:  # issue 46's cheaper candidate: tf2-30k's 8 samples a step in batches of 16, no double Q
+  <<: *cpu
+  n_timesteps: !!float 3e4
+  train_freq: 2
+  batch_size: 16
+  double_q: false
 ef20-SearchCoverage-v0:  # epsilon at 0 by 10k steps
   <<: *cpu
   exploration_fraction: 0.2
