@@ -98,6 +98,9 @@ lean-SearchCoverage-v0:  # issue 46's cheaper candidate: tf2-30k's 8 samples a s
   train_freq: 2
   batch_size: 16
   double_q: false
+single-q-SearchCoverage-v0:  # the target net picks the bootstrap action too (C51's target), one forward less an update
+  <<: *cpu
+  double_q: false
 ef20-SearchCoverage-v0:  # epsilon at 0 by 10k steps
   <<: *cpu
   exploration_fraction: 0.2
