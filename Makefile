@@ -6,7 +6,8 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: setup test bench train clean
 
-STEPS ?= 50000
+STEPS ?=
+PRESET ?=
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -34,11 +35,12 @@ bench: $(STAMP)
 # for SEEDS, one process per core and one torch thread each, resumable (rerun after a kill); then
 # the protocol (100 layouts x 100 steps) for each seed's final model and for greedy, and one table
 # (steps 5, 20, 50, 100 and the area, each seed's CPU-minutes). Everything goes to runs/main
-# (ignored by git). `make train SEEDS=0 STEPS=6000` is the smoke test.
+# (ignored by git). `make train SEEDS=0 STEPS=6000` is the smoke test. STEPS defaults to the
+# section's n_timesteps; PRESET=NAME trains a `NAME-SearchCoverage-v0` ablation (give it its own OUT).
 SEEDS ?= 0 1 2 3 4
 OUT   ?= runs/main
 train: $(STAMP)
-	$(PY) -m sb3_pointcloud main-job --seeds $(SEEDS) --steps $(STEPS) --out $(OUT)
+	$(PY) -m sb3_pointcloud main-job --seeds $(SEEDS) --out $(OUT) $(if $(STEPS),--steps $(STEPS)) $(if $(PRESET),--preset $(PRESET))
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -12,6 +12,9 @@
   (masked, deterministic), for each seed's final model and for greedy, and one report
   (:mod:`.report`): steps 5, 20, 50, 100 and the area, with each seed's CPU-minutes.
 - Everything is written under ``--out`` (``runs/`` is ignored by git); nothing committed is read.
+- ``--preset NAME`` trains a ``NAME-SearchCoverage-v0`` section of the YAML instead (a row of
+  docs/results.md's "Tried, not adopted"), at that section's ``n_timesteps`` unless ``--steps``
+  is given: the same table for an ablation's seeds.
 """
 
 from __future__ import annotations
@@ -61,11 +64,18 @@ def run_logged(cmd: list[str], log: str) -> dict[str, float]:
     return {"user_s": usage.ru_utime, "sys_s": usage.ru_stime, "wall_s": time.monotonic() - start}
 
 
+def config_steps(preset: str | None = None) -> int:
+    """The env steps a seed of the shipped section (or of ``preset``'s) trains for."""
+    from .zoo import config_section
+
+    return int(float(config_section(ALGO, ENV_ID, preset)["n_timesteps"]))
+
+
 class Seed:
     """One training seed's folder: ``<out>/seed<S>/`` holds the zoo's log folders and train.log."""
 
-    def __init__(self, out: str, seed: int, steps: int) -> None:
-        self.seed, self.steps = seed, steps
+    def __init__(self, out: str, seed: int, steps: int, preset: str | None = None) -> None:
+        self.seed, self.steps, self.preset = seed, steps, preset
         self.dir = os.path.join(out, f"seed{seed}")
         self.model = os.path.join(out, "models", f"seed{seed}.zip")  # a short, distinct agent label
         self.eval_dir = os.path.join(out, "eval", f"seed{seed}")
@@ -105,7 +115,7 @@ class Seed:
             return
         cmd = [sys.executable, "-m", "sb3_pointcloud", "train", "--algo", ALGO, "--env", ENV_ID,
                "-n", str(self.steps), "-f", self.dir, "--seed", str(self.seed), "--eval-freq", "5000",
-               "--eval-episodes", "5", "--num-threads", "1"]
+               "--eval-episodes", "5", "--num-threads", "1"] + (["--preset", self.preset] if self.preset else [])
         ckpt = self.checkpoint()
         if ckpt:
             cmd += ["-i", ckpt]
@@ -139,10 +149,10 @@ def evaluate(agents: list[str], out: str, episodes: int, log: str) -> None:
                 "--no-progress"], log)
 
 
-def _check_job(out: str, steps: int, episodes: int) -> None:
-    """A folder keeps one job's settings: refuse to mix runs of other steps or episodes into it."""
+def _check_job(out: str, steps: int, episodes: int, preset: str | None = None) -> None:
+    """A folder keeps one job's settings: refuse to mix runs of other steps, episodes or presets into it."""
     path = os.path.join(out, "job.json")
-    want = {"steps": steps, "episodes": episodes}
+    want = {"steps": steps, "episodes": episodes, **({"preset": preset} if preset else {})}
     if os.path.isfile(path):
         with open(path) as fh:
             have = json.load(fh)
@@ -153,9 +163,10 @@ def _check_job(out: str, steps: int, episodes: int) -> None:
     atomic_write(path, lambda fh: json.dump(want, fh))
 
 
-def main_job(seeds: list[int], steps: int = 50_000, out: str = "runs/main", episodes: int = 100,
-             jobs: int | None = None, progress: bool = True) -> str:
-    """Train, evaluate and report; return the report's markdown (see the module's docstring)."""
+def main_job(seeds: list[int], steps: int | None = None, out: str = "runs/main", episodes: int = 100,
+             jobs: int | None = None, progress: bool = True, preset: str | None = None) -> str:
+    """Train, evaluate and report; return the report's markdown (see the module's docstring).
+    ``steps`` None: the section's ``n_timesteps`` (the shipped default's 50,000)."""
     from tqdm.auto import tqdm
 
     from .evaluation import agent_label
@@ -163,15 +174,18 @@ def main_job(seeds: list[int], steps: int = 50_000, out: str = "runs/main", epis
 
     if not seeds or len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
         raise ValueError(f"seeds must be distinct whole numbers >= 0, got {seeds}")
+    if steps is None:
+        steps = config_steps(preset)  # an unknown preset fails here, naming the presets there are
     if steps < 1 or episodes < 1:
         raise ValueError(f"steps and episodes must be >= 1, got steps={steps}, episodes={episodes}")
     jobs = jobs or cores()
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
-    _check_job(out, steps, episodes)
-    runs = [Seed(out, s, steps) for s in seeds]
-    print(f"main job: {len(seeds)} seed(s) x {steps} steps, {jobs} at a time, one torch thread each, into {out}/ "
-          f"(a seed of 50k steps took about 31 CPU-minutes on a 2-core EPYC)", flush=True)
+    _check_job(out, steps, episodes, preset)
+    runs = [Seed(out, s, steps, preset) for s in seeds]
+    what = f"the {preset!r} preset" if preset else "the shipped default"
+    print(f"main job: {what}, {len(seeds)} seed(s) x {steps} steps, {jobs} at a time, one torch thread each, into {out}/ "
+          f"(a 50k-step seed of the default takes 25-29 CPU-minutes on a 2-core EPYC)", flush=True)
     greedy_dir = os.path.join(out, "eval", "greedy")
     errors: list[BaseException] = []
 
@@ -217,9 +231,13 @@ def main_job(seeds: list[int], steps: int = 50_000, out: str = "runs/main", epis
 def add_parser(sub) -> None:
     m = sub.add_parser("main-job", help="train the shipped default over seeds, play the protocol against greedy")
     m.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    m.add_argument("--steps", type=int, default=50_000, help="env steps a seed (the shipped config's 50000)")
+    m.add_argument("--steps", type=int, default=None,
+                   help="env steps a seed (default: the section's n_timesteps, the shipped default's 50000)")
+    m.add_argument("--preset", default=None,
+                   help="train the YAML's <preset>-SearchCoverage-v0 section (an ablation) instead of the default")
     m.add_argument("--episodes", type=int, default=100, help="protocol layouts (reset(seed=0..))")
     m.add_argument("--out", default="runs/main", help="the job's folder (runs/ is ignored by git)")
     m.add_argument("--jobs", type=int, default=None, help="seeds at a time (default: one per core)")
     m.add_argument("--no-progress", action="store_true")
-    m.set_defaults(func=lambda a: main_job(a.seeds, a.steps, a.out, a.episodes, a.jobs, not a.no_progress) and 0)
+    m.set_defaults(func=lambda a: main_job(a.seeds, a.steps, a.out, a.episodes, a.jobs, not a.no_progress,
+                                                 a.preset) and 0)

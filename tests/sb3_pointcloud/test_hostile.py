@@ -265,6 +265,7 @@ def test_report_refusals_name_what_is_wrong(tmp_path):
     ({"seeds": [0], "steps": 0}, "steps and episodes must be >= 1, got steps=0, episodes=100"),
     ({"seeds": [0], "episodes": 0}, "steps and episodes must be >= 1, got steps=50000, episodes=0"),
     ({"seeds": [0], "jobs": -1}, "jobs must be >= 1, got -1"),
+    ({"seeds": [0], "preset": "nosuch"}, "no preset 'nosuch' for 'SearchCoverage-v0'"),
 ])
 def test_main_job_refuses_bad_settings_before_it_starts(kw, message, tmp_path):
     from sb3_pointcloud.main_job import main_job
@@ -281,6 +282,29 @@ def test_main_job_will_not_mix_two_budgets_in_one_folder(tmp_path):
     _check_job(str(tmp_path), 6000, 100)  # the same job: resumes
     with pytest.raises(ValueError, match="holds a main job with {'steps': 6000, 'episodes': 100}, not"):
         _check_job(str(tmp_path), 50000, 100)
+    with pytest.raises(ValueError, match="holds a main job with {'steps': 6000, 'episodes': 100}, not"):
+        _check_job(str(tmp_path), 6000, 100, "lean")  # nor a preset's seeds among the default's
+
+
+def test_main_job_trains_a_preset_for_its_own_steps(tmp_path, monkeypatch):
+    """--preset: each seed's train command names the preset, and the steps are the section's."""
+    import yaml
+
+    from sb3_pointcloud import main_job as mj
+    from sb3_pointcloud.zoo import config_path
+
+    with open(config_path("rainbow")) as fh:
+        want = int(float(yaml.safe_load(fh)["lean-SearchCoverage-v0"]["n_timesteps"]))
+    assert mj.config_steps("lean") == want != mj.config_steps() == 50_000
+    calls = []
+    monkeypatch.setattr(mj, "run_logged", lambda cmd, log: calls.append(cmd) or {"user_s": 1.0, "sys_s": 0.0,
+                                                                                   "wall_s": 1.0})
+    mj.Seed(str(tmp_path), 3, want, "lean").train()
+    (cmd,) = calls
+    assert cmd[cmd.index("--preset") + 1] == "lean" and cmd[cmd.index("-n") + 1] == str(want)
+    calls.clear()
+    mj.Seed(str(tmp_path / "default"), 3, 50_000).train()
+    assert "--preset" not in calls[0]
 
 
 # ----------------------------------------------------------------------------- registries and files
