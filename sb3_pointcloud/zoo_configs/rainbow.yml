@@ -104,6 +104,10 @@ single-q-SearchCoverage-v0:  # the target net picks the bootstrap action too (C5
 block-32-SearchCoverage-v0:  # the embedding block 32 wide instead of 64: 0.78x the update's CPU
   <<: *cpu
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(CPU_PRESET, raster_size=27, block_dims=(32,)), optimizer_kwargs=dict(eps=1.5e-4))"
+block-32-single-q-SearchCoverage-v0:  # both cuts at once: 0.61x the default's update (issue 46)
+  <<: *cpu
+  double_q: false
+  policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(CPU_PRESET, raster_size=27, block_dims=(32,)), optimizer_kwargs=dict(eps=1.5e-4))"
 ef20-SearchCoverage-v0:  # epsilon at 0 by 10k steps
   <<: *cpu
   exploration_fraction: 0.2
