@@ -22,7 +22,10 @@ gives the CPU-minutes a part costs a seed. Beside them, in the same process: the
 update (torch's FlopCounterMode: forward and backward), the FLOP/s the update reaches, and the
 core's fp32 GEMM rate (1024^3, median of 5), the floor that the FLOPs allow.
 
-    python benchmarks/cost_model.py [--steps 2000] [--warmup 1000] [--json PATH]
+    python benchmarks/cost_model.py [--steps 2000] [--warmup 1000] [--preset NAME] [--json PATH]
+
+``--preset NAME`` builds ``rainbow.yml``'s ``NAME-SearchCoverage-v0`` section instead (its network,
+batch, double Q and update rate) and scales to that section's own run (its ``n_timesteps``).
 
 With ``--threads 2`` only the totals are kept (process CPU and wall time per env step): the
 parts' thread clock would miss the second thread.
@@ -144,8 +147,23 @@ def update_flops(model) -> float:
     return float(counter.get_total_flops())
 
 
+PRESET_KEYS = ("batch_size", "double_q", "train_freq", "gradient_steps", "target_update_interval")
+
+
+def preset_overrides(preset: str | None) -> dict:
+    """What ``build`` (the default) must change to build ``preset``'s section."""
+    if preset is None:
+        return {}
+    from sb3_pointcloud.zoo import config_kwargs, config_section
+
+    conf = config_section("rainbow", "SearchCoverage-v0", preset)
+    out = {k: conf[k] for k in PRESET_KEYS if k in conf}
+    out["policy_kwargs"] = config_kwargs(conf, "policy_kwargs")
+    return out
+
+
 def run(args) -> dict:
-    model = build(args.seed, args.warmup, dict(args.set or []))
+    model = build(args.seed, args.warmup, {**preset_overrides(args.preset), **dict(args.set or [])})
     average = RunningAverage(decays=[0.998])
     model.learn(args.warmup + 1, callback=average)
     model.learn(200, reset_num_timesteps=False, callback=average)  # past the first updates' one-off costs
@@ -181,22 +199,35 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=1000, help="steps before timing (learning starts there)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (the parts need 1)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-timesteps", type=int, default=50_000, help="the default run that the table scales to")
+    p.add_argument("--n-timesteps", type=int, default=None,
+                   help="the run that the table scales to (default: the section's n_timesteps, 50,000)")
+    p.add_argument("--preset", default=None, help="time rainbow.yml's <preset>-SearchCoverage-v0 section")
     p.add_argument("--set", action="append", default=None, metavar="NAME=VALUE",
                    type=_assignment, help="override an algorithm argument")
     p.add_argument("--json", default=None)
     args = p.parse_args()
+    if args.preset is not None:
+        from sb3_pointcloud.zoo import config_section
+
+        try:
+            section = config_section("rainbow", "SearchCoverage-v0", args.preset)
+        except ValueError as err:
+            p.error(f"--preset {args.preset!r}: {err}")
+    else:
+        section = default_config()
+    if args.n_timesteps is None:
+        args.n_timesteps = int(float(section["n_timesteps"]))
     for name in ("steps", "warmup", "threads", "n_timesteps"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     th.set_num_threads(args.threads)
     res = run(args)
     clock, model = res["clock"], res["model"]
-    out = {"threads": args.threads, "timed_env_steps": args.steps,
+    out = {"preset": args.preset, "threads": args.threads, "timed_env_steps": args.steps,
            "process_cpu_ms_per_env_step": round(1e3 * res["cpu"] / args.steps, 3),
            "wall_ms_per_env_step": round(1e3 * res["wall"] / args.steps, 3)}
     if args.threads == 1:
-        calls = default_run_calls(model, args.n_timesteps, default_config()["learning_starts"])
+        calls = default_run_calls(model, args.n_timesteps, int(section["learning_starts"]))
         parts = {}
         for part in (*PER_STEP, *PER_UPDATE):
             n = clock.calls.get(part, 0)
