@@ -9,7 +9,7 @@ in the same run, the ms per sampled transition, and the CPU-minutes of one seed'
 preset's own recipe ((n_timesteps - learning_starts) / train_freq updates). The env steps, peeks
 and acting of a run are not in it (``cost_model.py`` has them).
 
-    python benchmarks/update_variants.py [--presets single-q block-32 lean] [--rounds 5] [--json PATH]
+    python benchmarks/update_variants.py [--presets single-q block-32 fast lean] [--rounds 5] [--json PATH]
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def build_variant(conf: dict, warmup: int, seed: int):
 
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--presets", nargs="+", default=["single-q", "block-32", "lean"])
+    p.add_argument("--presets", nargs="+", default=["single-q", "block-32", "fast", "lean"])
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--updates", type=int, default=8, help="updates a round")
     p.add_argument("--warmup", type=int, default=600, help="env steps before the first update")

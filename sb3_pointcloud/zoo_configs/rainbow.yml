@@ -104,7 +104,9 @@ single-q-SearchCoverage-v0:  # the target net picks the bootstrap action too (C5
 block-32-SearchCoverage-v0:  # the embedding block 32 wide instead of 64: 0.78x the update's CPU
   <<: *cpu
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(CPU_PRESET, raster_size=27, block_dims=(32,)), optimizer_kwargs=dict(eps=1.5e-4))"
-block-32-single-q-SearchCoverage-v0:  # both cuts at once: 0.61x the default's update (issue 46)
+# fast: single-q and block-32 at once, 0.70-0.74x the default's CPU a seed in one run, about 3
+# points of area lower over 5 seeds (docs/results.md, "Speed"). `make train PRESET=fast OUT=runs/fast`.
+fast-SearchCoverage-v0:
   <<: *cpu
   double_q: false
   policy_kwargs: "dict(n_atoms=51, v_min=0.0, v_max=415.0, net_arch=[256], features_extractor_kwargs=dict(CPU_PRESET, raster_size=27, block_dims=(32,)), optimizer_kwargs=dict(eps=1.5e-4))"

@@ -139,7 +139,7 @@ def test_each_ablation_preset_is_the_default_with_its_own_change(tmp_path):
                "tf2-30k": {"n_timesteps", "train_freq"}, "ef20": {"exploration_fraction"},
                "ef80": {"exploration_fraction"}, "average-0.9995": {"callback"},
                "lean": {"n_timesteps", "train_freq", "batch_size", "double_q"}, "single-q": {"double_q"},
-               "block-32": {"policy_kwargs"}, "block-32-single-q": {"policy_kwargs", "double_q"}}
+               "block-32": {"policy_kwargs"}, "fast": {"policy_kwargs", "double_q"}}
     names = {k[: -len("-SearchCoverage-v0")] for k in zoo.config_sections("rainbow")
              if k.endswith("-SearchCoverage-v0") and not k.startswith("paper")}
     assert names == set(changed)
