@@ -125,8 +125,8 @@ def test_shipped_configs_and_presets(tmp_path):
     assert pk["features_extractor_kwargs"]["arch"] == "Ss0s0h8" and pk["v_max"] == 415.0
     assert section["exploration_fraction"] * section["n_timesteps"] == pytest.approx(2e5, rel=1e-3)
     assert section["learning_starts"] == 15000
-    with pytest.raises(ValueError, match="no preset 'fast'"):
-        zoo.preset_config("rainbow", "SearchCoverage-v0", "fast", None, str(tmp_path))
+    with pytest.raises(ValueError, match="no preset 'nosuch'"):
+        zoo.preset_config("rainbow", "SearchCoverage-v0", "nosuch", None, str(tmp_path))
 
 
 def test_each_ablation_preset_is_the_default_with_its_own_change(tmp_path):
