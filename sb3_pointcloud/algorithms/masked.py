@@ -368,4 +368,7 @@ class MaskedAlgorithm(MaskedMixin, WeightedTrainMixin):
     def _excluded_save_params(self) -> list[str]:
         # A callable collision reward may close over an env (and its open files): not saved.
         callable_reward = ["collision_reward"] if callable(getattr(self, "collision_reward", None)) else []
-        return [*super()._excluded_save_params(), "_episode_stats", "_env_has_peek", *callable_reward]
+        # n_steps lives in replay_buffer_kwargs (our buffer does the returns; _setup_model reads it
+        # back). Saved on its own, SB3's own classes (DQN.load) would take it for their n-step
+        # buffer's and warn that it is ignored.
+        return [*super()._excluded_save_params(), "_episode_stats", "_env_has_peek", "n_steps", *callable_reward]

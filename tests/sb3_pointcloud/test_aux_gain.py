@@ -3,6 +3,7 @@ limits as terminals. Checked against the env itself: a stored peek label of the 
 must equal the reward that step then returned, and labels must stay with their observation."""
 
 import os
+import warnings
 
 import numpy as np
 import pytest
@@ -130,11 +131,17 @@ def test_gain_head_survives_save_and_plain_sb3_load(tmp_path):
     model.learn(40)
     model.save(tmp_path / "m.zip")
     for cls in (Rainbow, DQN):
-        loaded = cls.load(tmp_path / "m.zip", buffer_size=1)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            loaded = cls.load(tmp_path / "m.zip", buffer_size=1)
+        # SB3 2.9 warns that a saved n_steps > 1 is ignored with a custom buffer: ours does the returns
+        assert not [w for w in caught if "n_steps" in str(w.message)], cls
         assert loaded.policy.q_net.gain_head is not None
         for a, b in zip(loaded.policy.state_dict().values(), model.policy.state_dict().values()):
             assert th.equal(a, b)
-    assert Rainbow.load(tmp_path / "m.zip", buffer_size=1).aux_gain_labels == "reward"
+    again = Rainbow.load(tmp_path / "m.zip", buffer_size=1)
+    assert again.aux_gain_labels == "reward"
+    assert again.n_steps == model.n_steps == again.replay_buffer.n_steps == 3  # from the buffer's kwargs
 
 
 def test_the_switch_off_builds_no_head_and_no_labels():
