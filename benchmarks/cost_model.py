@@ -40,7 +40,7 @@ from collections import defaultdict
 
 import torch as th
 from _report import emit
-from train_throughput import _assignment, build, default_config
+from train_throughput import _assignment, build, default_config, section_overrides
 
 from sb3_pointcloud.callbacks import WeightAverage
 
@@ -147,23 +147,10 @@ def update_flops(model) -> float:
     return float(counter.get_total_flops())
 
 
-PRESET_KEYS = ("batch_size", "double_q", "train_freq", "gradient_steps", "target_update_interval")
-
-
-def preset_overrides(preset: str | None) -> dict:
-    """What ``build`` (the default) must change to build ``preset``'s section."""
-    if preset is None:
-        return {}
-    from sb3_pointcloud.zoo import config_kwargs, config_section
-
-    conf = config_section("rainbow", "SearchCoverage-v0", preset)
-    out = {k: conf[k] for k in PRESET_KEYS if k in conf}
-    out["policy_kwargs"] = config_kwargs(conf, "policy_kwargs")
-    return out
-
-
-def run(args) -> dict:
-    model = build(args.seed, args.warmup, {**preset_overrides(args.preset), **dict(args.set or [])})
+def run(args, section: dict) -> dict:
+    """The timed run of ``section`` (the default's, or ``--preset``'s)."""
+    overrides = section_overrides(section) if args.preset is not None else {}
+    model = build(args.seed, args.warmup, {**overrides, **dict(args.set or [])})
     average = RunningAverage(decays=[0.998])
     model.learn(args.warmup + 1, callback=average)
     model.learn(200, reset_num_timesteps=False, callback=average)  # past the first updates' one-off costs
@@ -221,7 +208,7 @@ def main() -> None:
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     th.set_num_threads(args.threads)
-    res = run(args)
+    res = run(args, section)
     clock, model = res["clock"], res["model"]
     out = {"preset": args.preset, "threads": args.threads, "timed_env_steps": args.steps,
            "process_cpu_ms_per_env_step": round(1e3 * res["cpu"] / args.steps, 3),

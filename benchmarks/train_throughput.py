@@ -59,6 +59,15 @@ def default_config() -> dict:
     return yaml.safe_load(open(resources.files("sb3_pointcloud") / "zoo_configs" / "rainbow.yml"))["SearchCoverage-v0"]
 
 
+RECIPE_KEYS = ("batch_size", "double_q", "train_freq", "gradient_steps", "target_update_interval")
+
+
+def section_overrides(conf: dict) -> dict:
+    """What ``build`` (the default's section) must change to build the section ``conf`` (a
+    preset's): its network and the update recipe it sets."""
+    return {**{k: conf[k] for k in RECIPE_KEYS if k in conf}, "policy_kwargs": config_kwargs(conf, "policy_kwargs")}
+
+
 def build(seed: int, learning_starts: int, overrides: dict | None = None, n_envs: int = 1):
     conf = default_config()
     env_kwargs = conf.get("env_kwargs", {})

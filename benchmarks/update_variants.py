@@ -20,12 +20,11 @@ import time
 
 import torch as th
 from _report import emit
-from train_throughput import build
+from train_throughput import build, section_overrides
 
-from sb3_pointcloud.zoo import config_kwargs, config_section
+from sb3_pointcloud.zoo import config_section
 
 ALGO, ENV_ID = "rainbow", "SearchCoverage-v0"
-UPDATE_KEYS = ("batch_size", "double_q")
 
 
 def section(preset: str | None) -> dict:
@@ -37,9 +36,7 @@ def updates_in_run(conf: dict) -> int:
 
 
 def build_variant(conf: dict, warmup: int, seed: int):
-    overrides = {k: conf[k] for k in UPDATE_KEYS if k in conf}
-    overrides["policy_kwargs"] = config_kwargs(conf, "policy_kwargs")
-    model = build(seed, warmup, overrides)
+    model = build(seed, warmup, section_overrides(conf))
     model.learn(warmup + 1)
     return model
 
